@@ -1,0 +1,50 @@
+"""The command line as a user meets it: outputs, one-line errors with exit code 2."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from workbench.cli import main
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "workbench", *args], capture_output=True, text=True)
+
+
+def test_simulate_writes_metrics(tmp_path) -> None:
+    out = tmp_path / "m.json"
+    assert main(["simulate", "--reference", "sine", "--q2-0", "0.1", "--duration", "1", "--json", str(out)]) == 0
+    m = json.loads(out.read_text())
+    assert m["reference"] == "sine" and m["scenario"]["duration_s"] == 1.0 and m["status"] == "ok"
+
+
+@pytest.mark.parametrize("args, word", [
+    (["simulate", "--q2-0", "abc"], "abc"),
+    (["simulate", "--q2-0", "7"], "7"),
+    (["simulate", "--mode", "active"], "active"),
+    (["simulate", "--duration", "-1"], "-1"),
+    (["simulate", "--reference", "nope"], "nope"),
+    (["simulate", "--limits", "lab"], "lab"),
+])
+def test_bad_values_one_line_exit_2(args, word) -> None:
+    r = run_cli(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0]
+
+
+def test_bad_config_file(tmp_path) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("mode = 'sideways'\n")
+    out = tmp_path / "m.json"
+    r = run_cli("simulate", "--config", str(cfg), "--json", str(out))
+    assert r.returncode == 2 and "sideways" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_help() -> None:
+    for cmd in ("simulate", "validate"):
+        r = run_cli(cmd, "--help")
+        assert r.returncode == 0 and "usage" in r.stdout
