@@ -12,7 +12,8 @@ import importlib
 import sys
 from typing import NoReturn
 
-COMMANDS = ("simulate", "validate")
+#: preferred order in --help; any other module in workbench/commands/ is added after these
+COMMAND_ORDER = ("compare", "simulate", "validate", "optimize", "train", "view")
 EXIT_USAGE = 2
 
 
@@ -28,6 +29,16 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+def commands() -> list[str]:
+    """The subcommand modules in ``workbench/commands/`` (each has ``add_parser``)."""
+    import pkgutil
+
+    import workbench.commands as pkg
+
+    found = {m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name != "common"}
+    return [n for n in COMMAND_ORDER if n in found] + sorted(found - set(COMMAND_ORDER))
+
+
 def build_parser() -> Parser:
     parser = Parser(prog="workbench", description="Swing-up workbench: a cable-suspended aerial "
                     "manipulator under a hierarchical whole-body controller, with swappable references.")
@@ -35,7 +46,7 @@ def build_parser() -> Parser:
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for name in COMMANDS:
+    for name in commands():
         importlib.import_module(f"workbench.commands.{name}").add_parser(sub)
     return parser
 

@@ -236,3 +236,8 @@ class HierarchicalController:
     def actuator_controls(out: ControlOutput) -> np.ndarray:
         """MuJoCo ``ctrl``: the platform wrench then the seven arm torques."""
         return np.concatenate([out.u_p, out.tau[3:]])
+
+
+def make_controller(plant: Plant, mode: Mode = "passive", **options) -> HierarchicalController:
+    """The controller the episode loop and the environment use by default."""
+    return HierarchicalController(plant, mode=mode, **options)

@@ -17,7 +17,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from workbench.controller import HierarchicalController, SingularJacobian
+from workbench.controller import SingularJacobian, TaskReference, make_controller
 from workbench.equilibrium import SwingEnergy, consistent_configuration, hanging_equilibrium
 from workbench.io import atomic_write_bytes
 from workbench.plant import NV, Q5, Q7, Plant, PlatformLimits
@@ -63,18 +63,61 @@ class Trace:
         return Trace(**kw)
 
 
+class ClosedLoop:
+    """One plant and controller stepped at 1 kHz: ``mj_step1`` -> controller -> ``mj_step2``.
+
+    The episode loop and the Gymnasium environment both drive the plant through this class.
+    After :meth:`step`, ``data``'s kinematics (``site_xmat``, ``energy``) still belong to the
+    state at which the control was computed (``mj_step2`` integrates without recomputing them).
+    """
+
+    def __init__(self, plant: Plant, controller: Any) -> None:
+        self.plant = plant
+        self.controller = controller
+        self.model, self.data = plant.model, plant.data
+
+    def reset(self, q: np.ndarray, qdot: np.ndarray | None = None) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = q
+        d.qvel[:] = 0.0 if qdot is None else qdot
+        mujoco.mj_forward(m, d)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the current ``(q, qdot)``."""
+        return self.data.qpos.copy(), self.data.qvel.copy()
+
+    def diverged(self) -> bool:
+        qdot = self.data.qvel
+        return not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(qdot))) \
+            or float(np.abs(qdot).max()) > DIVERGENCE_SPEED
+
+    def step(self, cmd: TaskReference) -> Any:
+        """Advance one control period; raises :class:`SingularJacobian` near singularity."""
+        m, d = self.model, self.data
+        mujoco.mj_step1(m, d)
+        out = self.controller.compute(d, cmd)
+        d.ctrl[:] = self.controller.actuator_controls(out)
+        mujoco.mj_step2(m, d)
+        return out
+
+
 class Episode:
     """Reusable closed-loop runner for one plant and scenario family.
 
     ``plant`` and ``controller`` are built once; :meth:`run` executes one episode.
     """
 
-    def __init__(self, scenario: Scenario, plant: Plant | None = None,
-                 controller: HierarchicalController | None = None) -> None:
+    def __init__(self, scenario: Scenario, plant: Plant | None = None, controller: Any = None) -> None:
         self.scenario = scenario
         limits = PlatformLimits(scenario.platform_force_N, scenario.platform_torque_Nm)
         self.plant = plant or Plant.load(platform_limits=limits)
-        self.controller = controller or HierarchicalController(self.plant, mode=scenario.mode)
+        self.controller = controller or make_controller(self.plant, mode=scenario.mode)
+        self.loop = ClosedLoop(self.plant, self.controller)
         self.q_eq = hanging_equilibrium(self.plant, self.controller.task1)
         self.energy = SwingEnergy.about(self.plant, self.q_eq)
 
@@ -87,14 +130,11 @@ class Episode:
         """Run one episode of ``scenario.duration_s`` and return its :class:`Trace`."""
         check_protocol(reference, name)
         sc = self.scenario
-        plant, ctrl = self.plant, self.controller
-        m, d = plant.model, plant.data
+        plant, loop = self.plant, self.loop
+        d = plant.data
         dt = plant.dt
         n = int(round(sc.duration_s / dt))
-        mujoco.mj_resetData(m, d)
-        d.qpos[:] = self.initial_state()
-        d.qvel[:] = 0.0
-        mujoco.mj_forward(m, d)
+        loop.reset(self.initial_state())
 
         T = {k: np.zeros((n, w)) for k, w in (("q", NV), ("qdot", NV), ("tau", NV), ("tau_applied", NV),
                                                ("e1", 5), ("euler", 3), ("ref_raw", 2), ("ref", 2),
@@ -111,31 +151,27 @@ class Episode:
         wall0 = time.perf_counter()
         k = 0
         for k in range(n):
-            mujoco.mj_step1(m, d)
-            q = d.qpos.copy()
-            qdot = d.qvel.copy()
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qdot))) or np.abs(qdot).max() > DIVERGENCE_SPEED:
+            if loop.diverged():
                 status, reason = "diverged", f"|qdot| exceeded {DIVERGENCE_SPEED} rad/s at t = {k * dt:.3f} s"
                 break
+            q, qdot = loop.state()
             if k % hold_steps == 0:
                 sample = normalise(reference(k * dt, q.copy(), qdot.copy()), name)
             cmd = limiter.step(sample)
             try:
-                out = ctrl.compute(d, cmd)
+                out = loop.step(cmd)
             except SingularJacobian as exc:
                 status, reason = "singular", f"{exc} at t = {k * dt:.3f} s"
                 break
-            d.ctrl[:] = ctrl.actuator_controls(out)
             T["q"][k], T["qdot"][k] = q, qdot
             T["tau"][k] = out.tau
             T["e1"][k] = out.e1
-            T["euler"][k] = euler_xyz(d.site_xmat[plant.ee_site].reshape(3, 3))
+            T["euler"][k] = euler_xyz(d.site_xmat[plant.ee_site].reshape(3, 3))  # pre-step kinematics
             T["ref_raw"][k] = sample.q
             T["ref"][k] = cmd.q[[1, 3]]
             T["u_p"][k] = out.u_p
             cond[k] = out.cond
-            energy[k] = d.energy[0] + d.energy[1] - self.energy.V_eq  # set by mj_step1
-            mujoco.mj_step2(m, d)
+            energy[k] = d.energy[0] + d.energy[1] - self.energy.V_eq  # of the pre-step state
             T["tau_applied"][k] = d.qfrc_actuator
             T["u_p_applied"][k] = d.actuator_force[0:3]
             if progress is not None and k % 1000 == 0:

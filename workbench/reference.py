@@ -227,7 +227,10 @@ def resolve(spec: str) -> type:
         return BUILTINS[spec]
     eps = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
     if spec in eps:
-        return eps[spec].load()
+        try:
+            return eps[spec].load()
+        except (ImportError, AttributeError) as exc:
+            raise ReferenceProtocolError(f"reference {spec!r} ({eps[spec].value}) cannot be loaded: {exc}") from None
     if ":" in spec:
         path_part = spec.rpartition(":")[0]
         if path_part.endswith(".py") or "/" in path_part or "\\" in path_part:
