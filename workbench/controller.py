@@ -238,6 +238,18 @@ class HierarchicalController:
         return np.concatenate([out.u_p, out.tau[3:]])
 
 
-def make_controller(plant: Plant, mode: Mode = "passive", **options) -> HierarchicalController:
-    """The controller the episode loop and the environment use by default."""
-    return HierarchicalController(plant, mode=mode, **options)
+def make_controller(plant: Plant, mode: Mode = "passive", impl: Literal["fast", "clear"] = "fast",
+                    **options) -> HierarchicalController:
+    """The controller the episode loop and the environment use by default.
+
+    ``impl="fast"`` (default): :class:`workbench.fast.FastHierarchicalController`, the compiled
+    implementation of the same equations (equal to this module's to ~1e-11 relative,
+    ``tests/test_fast.py``); ``impl="clear"``: :class:`HierarchicalController`, the oracle.
+    """
+    if impl == "clear":
+        return HierarchicalController(plant, mode=mode, **options)
+    if impl != "fast":
+        raise ValueError(f"impl {impl!r} is not one of ('fast', 'clear')")
+    from workbench.fast import FastHierarchicalController  # imports this module
+
+    return FastHierarchicalController(plant, mode=mode, **options)

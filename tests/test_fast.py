@@ -1,0 +1,378 @@
+"""The fast controller (workbench/fast.py) against the clear one, and the fast episode loop.
+
+The clear :class:`HierarchicalController` is the oracle: every output part on random states,
+and a whole 15 s closed-loop episode, must agree to 1e-9 relative.  The one quantity the
+oracle computes only approximately is ``J_bar_dot`` (a central difference, ~1e-9 relative);
+the analytic one is checked against it by its convergence order, and ``tau_u`` (whose
+cancellations amplify that difference) against the clear formula fed the analytic ``J_bar_dot``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from workbench.analysis import M_dot, random_state
+from workbench.controller import HierarchicalController, SingularJacobian, TaskReference, make_controller
+from workbench.episode import ClosedLoop, Episode, FastReferenceLimiter, euler_rows
+from workbench.fast import FastControlOutput, FastHierarchicalController
+from workbench.plant import NV, Q2, Q5, Q7, Plant
+from workbench.reference import ElbowSample, Hold, ReferenceLimiter, Sine, normalise
+from workbench.scenario import Scenario
+from workbench.tasks import M1, euler_xyz
+
+PARTS = ("tau", "g", "tau_u", "JbarT_F", "u_p", "e1", "v", "F")
+
+
+def _data(plant: Plant, q: np.ndarray, qdot: np.ndarray) -> mujoco.MjData:
+    d = mujoco.MjData(plant.model)
+    d.qpos[:], d.qvel[:] = q, qdot
+    mujoco.mj_forward(plant.model, d)
+    return d
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    """Normwise relative difference (0 when both vanish)."""
+    scale = float(np.max(np.abs(b)))
+    diff = float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+    return diff / scale if scale > 0 else diff
+
+
+@pytest.fixture(scope="module")
+def fast(plant: Plant) -> FastHierarchicalController:
+    return FastHierarchicalController(plant)
+
+
+# --------------------------------------------------------------------------- Newton-Euler passes
+def test_dynamics_passes_equal_mujoco(plant: Plant, controller: HierarchicalController,
+                                      fast: FastHierarchicalController, rng) -> None:
+    """g, C x (bilinear pass vs MuJoCo's polarised RNE), M (CRB), M_dot = C + C^T, J1, J1_dot."""
+    for seed in range(3):
+        q, qdot = random_state(plant, controller, seed=40 + seed)
+        x = rng.normal(size=NV)
+        g, cx = fast.gravity_and_coriolis(q, qdot, x)
+        assert _rel(g, plant.gravity(q)) < 1e-13
+        assert _rel(cx, plant.coriolis_product(q, qdot, x)) < 1e-12
+        k = fast.dynamics_at(q, qdot)
+        assert _rel(k["M"], plant.mass_matrix_at(q)) < 1e-13
+        C = plant.coriolis_matrix(q, qdot)
+        assert _rel(k["M_dot"], C + C.T) < 1e-12
+        assert _rel(k["M_dot"], M_dot(plant, q, qdot)) < 1e-7  # central difference of M
+        d = _data(plant, q, qdot)
+        assert _rel(k["J1"], controller.task1.jacobian(d)) < 1e-14
+        assert _rel(k["J1_dot"], controller.task1.jacobian_dot(d)) < 1e-13  # mj_jacDot
+
+
+def test_analytic_J_bar_dot_against_central_difference(plant: Plant, fast: FastHierarchicalController) -> None:
+    """The clear version's central difference converges to the analytic J_bar_dot at second order."""
+    clear = HierarchicalController(plant)
+    for seed in range(3):
+        q, qdot = random_state(plant, clear, seed=50 + seed)
+        Ja = fast.J_bar_dot(q, qdot)
+        err = {}
+        for h in (1e-3, 1e-4):
+            clear.fd_step = h
+            err[h] = np.abs(clear.J_bar_dot(q, qdot) - Ja).max() / np.abs(Ja).max()
+        assert 50 < err[1e-3] / err[1e-4] < 200  # O(h^2)
+        for h, tol in ((1e-5, 1e-8), (1e-6, 1e-7)):  # the oracle's default 1e-6 is rounding-limited
+            clear.fd_step = h
+            assert np.abs(clear.J_bar_dot(q, qdot) - Ja).max() / np.abs(Ja).max() < tol, h
+        assert np.allclose(Ja[:M1], fast.dynamics_at(q, qdot)["J1_dot"], rtol=0, atol=1e-15)
+
+
+# --------------------------------------------------------------------------- single states
+@pytest.mark.parametrize("mode", ["passive", "paper"])
+@pytest.mark.parametrize("projection", [True, False])
+@pytest.mark.parametrize("compensation", ["tau_u", "none"])
+def test_outputs_equal_clear_on_random_states(plant: Plant, mode: str, projection: bool, compensation: str) -> None:
+    clear = HierarchicalController(plant, mode=mode, projection=projection, compensation=compensation)
+    fast = FastHierarchicalController(plant, mode=mode, projection=projection, compensation=compensation)
+    rng = np.random.default_rng(7)
+    for seed in range(4):
+        q, qdot = random_state(plant, clear, seed=60 + seed)
+        ref = TaskReference.elbows(*rng.uniform(-0.5, 0.5, 2), *rng.uniform(-1, 1, 2), *rng.uniform(-3, 3, 2))
+        d = _data(plant, q, qdot)
+        a, b = clear.compute(d, ref), fast.compute(d, ref)
+        assert isinstance(b, FastControlOutput)
+        for part in PARTS:
+            if part == "tau_u" and projection and compensation == "tau_u":
+                continue  # below: limited by the oracle's finite-difference J_bar_dot
+            assert _rel(getattr(b, part), getattr(a, part)) < 1e-9, part
+        assert abs(b.cond - a.cond) / a.cond < 1e-12
+        assert _rel(fast.actuator_controls(b), clear.actuator_controls(a)) < 1e-9
+        if mode == "passive":
+            assert b.tau[Q2] == 0.0
+        if compensation == "tau_u":
+            # the clear eq. 9 fed the analytic J_bar_dot: equal to 1e-9; against the oracle's own
+            # difference quotient, within its resolution (~1e-9 of tau)
+            dec = clear.decompose(d)
+            tu = clear.tau_u(dec, q, qdot, fast.J_bar_dot(q, qdot), dec.J_bar @ qdot)
+            assert _rel(b.tau_u, tu) < 1e-9
+            assert np.abs(b.tau_u - a.tau_u).max() < 1e-9 * np.abs(a.tau).max()
+            if projection:  # controller.md: the compensation does no work (Lambda block-diagonal)
+                assert abs(qdot @ b.tau_u) < 1e-9 * np.linalg.norm(qdot) * np.linalg.norm(b.tau_u)
+
+
+def test_attribute_changes_take_effect(plant: Plant) -> None:
+    """Settings changed after construction (as analysis.decoupling does) reach the kernel."""
+    fast = FastHierarchicalController(plant)
+    q, qdot = random_state(plant, fast, seed=70)
+    d = _data(plant, q, qdot)
+    ref = TaskReference.elbows(0.2, -0.1)
+    for attr, value in (("projection", False), ("mode", "paper"), ("compensation", "none"), ("projection", True)):
+        setattr(fast, attr, value)
+        clear = HierarchicalController(plant, mode=fast.mode, projection=fast.projection,
+                                       compensation=fast.compensation)
+        assert _rel(fast.compute(d, ref).tau, clear.compute(d, ref).tau) < 1e-9, (attr, value)
+
+
+def test_refusal_equals_clear(plant: Plant) -> None:
+    """A state is refused iff the clear version refuses it, on both sides of the limit."""
+    q = plant.home_q.copy()
+    q[7] = q[8] = 0.0  # q8 = q9 = 0: the singular wrist
+    for ctrl in (HierarchicalController(plant), FastHierarchicalController(plant)):
+        with pytest.raises(SingularJacobian):
+            ctrl.compute(_data(plant, q, np.zeros(NV)), TaskReference.elbows(0, 0))
+    clear = HierarchicalController(plant)
+    q, qdot = random_state(plant, clear, seed=71)
+    d = _data(plant, q, qdot)
+    ref = TaskReference.elbows(0.1, 0.1)
+    cond = clear.compute(d, ref).cond
+    for limit in (cond * (1 - 1e-9), cond * (1 + 1e-9), cond / 3):  # the last: Frobenius bound above the limit
+        refused = []
+        for cls in (HierarchicalController, FastHierarchicalController):
+            ctrl = cls(plant, cond_limit=limit)
+            try:
+                ctrl.compute(d, ref)
+                refused.append(False)
+            except SingularJacobian:
+                refused.append(True)
+        assert refused[0] == refused[1] == (cond > limit), limit
+    dec = clear.decompose(d)
+    kappa_f = np.linalg.norm(dec.J_bar) * np.linalg.norm(dec.J_bar_inv)
+    assert kappa_f > cond * (1 + 1e-6)
+    between = FastHierarchicalController(plant, cond_limit=0.5 * (cond + kappa_f))  # the SVD decides: accept
+    assert between.compute(d, ref).cond == pytest.approx(cond, rel=1e-12)
+
+
+def test_compute_ctrl_writes_controls_only_when_accepted(plant: Plant) -> None:
+    """The closed loop's one-call path: ctrl = actuator_controls(out), untouched on refusal."""
+    fast = FastHierarchicalController(plant)
+    q, qdot = random_state(plant, fast, seed=72)
+    d = _data(plant, q, qdot)
+    ref = TaskReference.elbows(-0.2, 0.3)
+    ctrl = np.full(NV, 7.0)
+    out = fast.compute_ctrl(d, ref, ctrl)
+    assert np.array_equal(ctrl, fast.actuator_controls(out))
+    assert np.array_equal(ctrl, np.concatenate([out.u_p, out.tau[3:]]))
+    assert np.array_equal(out.tau, fast.compute(d, ref).tau)
+    dec = fast.decompose(d)
+    kappa_f = np.linalg.norm(dec.J_bar) * np.linalg.norm(dec.J_bar_inv)
+    for limit, accepted in ((out.cond / 2, False), (0.5 * (out.cond + kappa_f), True)):  # both SVD-decided
+        ctrl = np.full(NV, 7.0)
+        strict = FastHierarchicalController(plant, cond_limit=limit)
+        if accepted:
+            assert np.array_equal(fast.actuator_controls(strict.compute_ctrl(d, ref, ctrl)), ctrl)
+        else:
+            with pytest.raises(SingularJacobian):
+                strict.compute_ctrl(d, ref, ctrl)
+            assert np.all(ctrl == 7.0)
+
+
+def test_make_controller_default_is_fast(plant: Plant) -> None:
+    assert type(make_controller(plant)) is FastHierarchicalController
+    assert type(make_controller(plant, impl="clear")) is HierarchicalController
+    assert make_controller(plant, mode="paper", cond_limit=50.0).cond_limit == 50.0
+    with pytest.raises(ValueError, match="impl"):
+        make_controller(plant, impl="numpy")
+
+
+# --------------------------------------------------------------------------- whole episodes
+class _Recorder:
+    """Delegates to a controller and keeps every output part of every step."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.rows = inner, []
+        self.task1 = inner.task1
+
+    def reset(self) -> None:
+        if hasattr(self.inner, "reset"):
+            self.inner.reset()
+
+    def compute(self, d, ref):
+        out = self.inner.compute(d, ref)
+        self.rows.append(np.concatenate([np.atleast_1d(getattr(out, p)) for p in PARTS] + [[out.cond]]))
+        return out
+
+    def actuator_controls(self, out):
+        return self.inner.actuator_controls(out)
+
+
+def test_15s_episode_equals_clear(plant: Plant) -> None:
+    """A 15 s swinging episode with a moving reference: every part of every step to 1e-9 relative."""
+    sc = Scenario(q2_0=0.3, duration_s=15.0)
+    clear, fast = _Recorder(HierarchicalController(plant)), _Recorder(FastHierarchicalController(plant))
+    a = Episode(sc, plant, clear).run(Sine(0.5, 0.4), "sine")
+    b = Episode(sc, plant, fast).run(Sine(0.5, 0.4), "sine")
+    assert a.status == b.status == "ok" and len(a.t) == len(b.t) == 15000
+    for field in ("q", "qdot", "tau", "tau_applied", "u_p", "u_p_applied", "cond", "ref", "ref_raw"):
+        assert _rel(getattr(b, field), getattr(a, field)) < 1e-9, field
+    # e1 is a ~1e-6 residual of O(1) positions and angles: compared against those (m, rad)
+    assert np.abs(b.e1 - a.e1).max() < 1e-11
+    assert abs(b.energy - a.energy).max() < 1e-9 * abs(a.energy).max()
+    # (the Euler angles are not compared: the held orientation has theta = -pi/2, gimbal lock, where
+    # euler_xyz turns 1e-16 differences of R into O(1) ones of phi and psi; e1 compares the rotation)
+    ra, rb = np.array(clear.rows), np.array(fast.rows)
+    parts, col = {}, 0
+    for part in PARTS:
+        w = {"u_p": 3, "e1": M1}.get(part, NV)
+        parts[part] = (ra[:, col:col + w], rb[:, col:col + w])
+        col += w
+    parts["cond"] = (ra[:, -1], rb[:, -1])
+    worst = {p: _rel(b_, a_) for p, (a_, b_) in parts.items() if p not in ("e1", "tau_u")}
+    assert max(worst.values()) < 1e-9, worst
+    # tau_u inherits the oracle's difference-quotient J_bar_dot (~1e-9 relative, see
+    # test_analytic_J_bar_dot_against_central_difference): to 1e-9 of the torque it is part of
+    a_, b_ = parts["tau_u"]
+    assert np.abs(b_ - a_).max() < 1e-9 * np.abs(parts["tau"][0]).max()
+    assert _rel(b_, a_) < 1e-8
+
+
+def test_episodes_are_deterministic(plant: Plant) -> None:
+    sc = Scenario(q2_0=0.2, duration_s=1.0)
+    ep = Episode(sc, plant, FastHierarchicalController(plant))
+    a, b = ep.run(Sine(), "sine"), ep.run(Sine(), "sine")
+    c = Episode(sc, plant, FastHierarchicalController(plant)).run(Sine(), "sine")
+    for k, v in a.__dict__.items():
+        if isinstance(v, np.ndarray):
+            assert np.array_equal(v, getattr(b, k)) and np.array_equal(v, getattr(c, k)), k
+
+
+def _plain_run(ep: Episode, reference, name: str):
+    """Episode.run as first written (per-step copies, ReferenceLimiter, euler_xyz): the loop's oracle."""
+    from workbench.episode import DIVERGENCE_SPEED
+
+    sc, plant, loop = ep.scenario, ep.plant, ep.loop
+    d, dt = plant.data, plant.dt
+    n = int(round(sc.duration_s / dt))
+    loop.reset(ep.initial_state())
+    T = {k: np.zeros((n, w)) for k, w in (("q", NV), ("qdot", NV), ("tau", NV), ("tau_applied", NV), ("e1", 5),
+                                           ("euler", 3), ("ref_raw", 2), ("ref", 2), ("u_p", 3), ("u_p_applied", 3))}
+    energy, cond = np.zeros(n), np.zeros(n)
+    reference.reset(sc)
+    rate_hz = getattr(reference, "rate_hz", None)
+    hold = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz else 1
+    limiter = ReferenceLimiter(sc, dt, d.qpos[[Q5, Q7]])
+    sample, status, k = None, "ok", 0
+    for k in range(n):
+        qv = d.qvel
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(qv))) or float(np.abs(qv).max()) > DIVERGENCE_SPEED:
+            status = "diverged"
+            break
+        q, qdot = d.qpos.copy(), d.qvel.copy()
+        if k % hold == 0:
+            sample = normalise(reference(k * dt, q.copy(), qdot.copy()), name)
+        cmd = limiter.step(sample)
+        try:
+            out = loop.step(cmd)
+        except SingularJacobian:
+            status = "singular"
+            break
+        T["q"][k], T["qdot"][k], T["tau"][k], T["e1"][k] = q, qdot, out.tau, out.e1
+        T["euler"][k] = euler_xyz(d.site_xmat[plant.ee_site].reshape(3, 3))
+        T["ref_raw"][k], T["ref"][k], T["u_p"][k] = sample.q, cmd.q[[1, 3]], out.u_p
+        cond[k] = out.cond
+        energy[k] = d.energy[0] + d.energy[1] - ep.energy.V_eq
+        T["tau_applied"][k], T["u_p_applied"][k] = d.qfrc_actuator, d.actuator_force[0:3]
+    else:
+        k = n
+    T = {key: v[:k] for key, v in T.items()}
+    return status, k, T, energy[:k], cond[:k], limiter
+
+
+class _Held:
+    """A 50 Hz reference returning the same float objects while it holds (the normalise cache)."""
+
+    rate_hz = 50
+
+    def reset(self, scenario) -> None:
+        self.k = 0
+        self.value = (0.5, -0.5)
+
+    def __call__(self, t, q, qdot):
+        self.k += 1
+        if self.k % 7 == 0:
+            self.value = (float(-self.value[0]), self.value[1])
+        return self.value
+
+
+@pytest.mark.parametrize("scenario", [Scenario(q2_0=0.3, duration_s=1.0),
+                                      Scenario(q2_0=0.2, duration_s=1.0, mode="paper", rate_limit=0.5, ref_max=0.2),
+                                      Scenario(q2_0=0.1, duration_s=0.5, rate_limit=math.inf)])
+def test_episode_loop_equals_plain_loop(plant: Plant, scenario: Scenario) -> None:
+    """The record-array loop gives the plain loop's trace bit for bit (every field)."""
+    ep = Episode(scenario, plant, FastHierarchicalController(plant, mode=scenario.mode))
+    for ref in (Hold(0.3, -0.2), Sine(1.0, 0.6), _Held()):
+        status, n, T, energy, cond, _ = _plain_run(ep, ref, "r")
+        tr = ep.run(ref, "r")
+        assert tr.status == status and len(tr.t) == n
+        for key, v in T.items():
+            assert np.array_equal(getattr(tr, key), v), key
+        assert np.array_equal(tr.energy, energy) and np.array_equal(tr.cond, cond)
+
+
+def test_diverged_and_singular_truncate_like_the_plain_loop(plant: Plant) -> None:
+    class Away:
+        def reset(self, scenario) -> None:
+            pass
+
+        def __call__(self, t, q, qdot):
+            return (1.0, 1.0)
+
+    sc = Scenario(q2_0=0.1, duration_s=0.5)
+    ctrl = FastHierarchicalController(plant, cond_limit=30.0)  # the arm moving away passes the limit
+    ep = Episode(sc, plant, ctrl)
+    status, n, T, *_ = _plain_run(ep, Away(), "away")
+    tr = ep.run(Away(), "away")
+    assert tr.status == status == "singular" and 0 < len(tr.t) == n < 500
+    for key, v in T.items():
+        assert np.array_equal(getattr(tr, key), v), key
+    loop = ClosedLoop(plant, ctrl)
+    loop.reset(plant.home_q, np.full(NV, 150.0))
+    assert loop.diverged()
+    loop.reset(plant.home_q, np.r_[np.full(NV - 1, 0.1), np.nan])
+    assert loop.diverged()
+    loop.reset(plant.home_q)
+    assert not loop.diverged()
+
+
+def test_fast_limiter_equals_reference_limiter(rng) -> None:
+    """episode.FastReferenceLimiter returns what ReferenceLimiter returns, step by step (bounds, rates, feedforward)."""
+    for sc in (Scenario(), Scenario(rate_limit=0.3, ref_min=-0.4, ref_max=0.2), Scenario(rate_limit=math.inf)):
+        q0 = rng.uniform(-1.5, 1.5, 2)
+        a, b = ReferenceLimiter(sc, 1e-3, q0), FastReferenceLimiter(sc, 1e-3, q0)
+        sample = None
+        for k in range(3000):
+            if k % 5 == 0:
+                kind = rng.integers(4)
+                q = rng.uniform(-1.5, 1.5, 2) if kind else q0 + rng.uniform(-2e-4, 2e-4, 2)
+                qd = rng.uniform(-3, 3, 2) if kind % 2 else None
+                qdd = rng.uniform(-30, 30, 2) if kind >= 2 else None
+                sample = ElbowSample(q, qd, qdd)
+            ca, cb = a.step(sample), b.step(sample)
+            for f in ("q", "qd", "qdd"):
+                assert np.array_equal(getattr(ca, f), getattr(cb, f)), (k, f)
+        assert a.clamped_steps == b.clamped_steps
+        assert np.array_equal(a.q, b.q)
+
+
+def test_euler_rows_equal_euler_xyz(rng) -> None:
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.random(200, random_state=3).as_matrix()
+    R[:3] = Rotation.from_euler("ZYX", [[0.3, -math.pi / 2, 0.1], [1.0, math.pi / 2, 0.0], [0, 0, 0]]).as_matrix()
+    rows = euler_rows(R.reshape(-1, 9))
+    assert np.array_equal(rows, np.array([euler_xyz(r) for r in R]))
