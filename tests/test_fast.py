@@ -223,8 +223,8 @@ def test_15s_episode_equals_clear(plant: Plant) -> None:
     # e1 is a ~1e-6 residual of O(1) positions and angles: compared against those (m, rad)
     assert np.abs(b.e1 - a.e1).max() < 1e-11
     assert abs(b.energy - a.energy).max() < 1e-9 * abs(a.energy).max()
-    # (the Euler angles are not compared: the held orientation has theta = -pi/2, gimbal lock, where
-    # euler_xyz turns 1e-16 differences of R into O(1) ones of phi and psi; e1 compares the rotation)
+    # Euler angles of the deviation R R_ref^T (well defined: the deviation is near the identity)
+    assert np.abs(b.euler - a.euler).max() < 1e-11
     ra, rb = np.array(clear.rows), np.array(fast.rows)
     parts, col = {}, 0
     for part in PARTS:
@@ -282,7 +282,7 @@ def _plain_run(ep: Episode, reference, name: str):
             status = "singular"
             break
         T["q"][k], T["qdot"][k], T["tau"][k], T["e1"][k] = q, qdot, out.tau, out.e1
-        T["euler"][k] = euler_xyz(d.site_xmat[plant.ee_site].reshape(3, 3))
+        T["euler"][k] = euler_xyz(d.site_xmat[plant.ee_site].reshape(3, 3) @ ep.controller.task1.ref.R.T)
         T["ref_raw"][k], T["ref"][k], T["u_p"][k] = sample.q, cmd.q[[1, 3]], out.u_p
         cond[k] = out.cond
         energy[k] = d.energy[0] + d.energy[1] - ep.energy.V_eq

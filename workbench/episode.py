@@ -47,7 +47,7 @@ class Trace:
     tau: np.ndarray  # commanded joint torque (before saturation)
     tau_applied: np.ndarray  # qfrc_actuator (after saturation)
     e1: np.ndarray  # task-1 error [y_e, rotvec(3), q1]
-    euler: np.ndarray  # end-effector Euler angles (phi, theta, psi)
+    euler: np.ndarray  # Euler angles (phi, theta, psi) of the end-effector's deviation R R_ref^T
     ref_raw: np.ndarray  # what the reference asked for (q5, q7)
     ref: np.ndarray  # what the controller got after clamping and rate limiting
     u_p: np.ndarray  # commanded platform wrench (F_x, F_y, tau_z)
@@ -135,8 +135,15 @@ def _as_buffer(out: Any) -> np.ndarray:
     return buf
 
 
-def euler_rows(R: np.ndarray) -> np.ndarray:
-    """:func:`~workbench.tasks.euler_xyz` of each row of ``R`` (n x 9, row-major rotation matrices)."""
+def euler_rows(R: np.ndarray, R_ref: np.ndarray | None = None) -> np.ndarray:
+    """:func:`~workbench.tasks.euler_xyz` of each row of ``R`` (n x 9, row-major rotation matrices).
+
+    With ``R_ref``, of the deviation ``R R_ref^T`` instead: the held home orientation sits at
+    ``theta = -pi/2`` (gimbal lock of the x-y-z convention), where absolute angles are
+    ill-defined; the deviation is near the identity, where they are well defined.
+    """
+    if R_ref is not None:
+        R = (R.reshape(-1, 3, 3) @ R_ref.T).reshape(-1, 9)
     theta = np.arcsin(np.clip(-R[:, 6], -1.0, 1.0))
     phi = np.arctan2(R[:, 7], R[:, 8])
     psi = np.arctan2(R[:, 3], R[:, 0])
@@ -348,7 +355,7 @@ class Episode:
         rec = rec[:n]
         T = {key: np.ascontiguousarray(rec[:, a:b]) for key, (a, b) in _REC.items()
              if key not in ("R", "energy", "cond")}
-        T["euler"] = euler_rows(rec[:, 45:54])
+        T["euler"] = euler_rows(rec[:, 45:54], self.controller.task1.ref.R)
         trace = Trace(t=np.arange(n) * dt, energy=rec[:, 64].copy(), cond=rec[:, 65].copy(), status=status,
                       reason=reason, wall_s=wall,
                       meta={"reference": name, "scenario": sc.to_dict(), "q_eq": self.q_eq.tolist()}, **T)
