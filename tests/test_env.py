@@ -1,0 +1,230 @@
+"""The Gymnasium environment workbench/SwingUp-v0: checkers, determinism, the closed loop underneath, rewards."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from workbench.controller import SingularJacobian
+from workbench.env import (
+    ENV_ID,
+    TASK1_GOALS,
+    Randomisation,
+    SwingUpEnv,
+    equivalent_amplitude,
+    paper_reward,
+    swing_omega,
+)
+from workbench.episode import Episode
+from workbench.plant import NV, Q2, Q5, Q7
+from workbench.scenario import Scenario
+
+SHORT = Scenario(duration_s=0.5)
+
+
+class Replay:
+    """A reference that replays a fixed action sequence at the agent rate."""
+
+    def __init__(self, actions: np.ndarray, rate_hz: float) -> None:
+        self.actions, self.rate_hz = actions, rate_hz
+
+    def reset(self, scenario: Scenario) -> None:
+        self.i = 0
+
+    def __call__(self, t: float, q: np.ndarray, qdot: np.ndarray) -> tuple[float, float]:
+        a = self.actions[self.i]
+        self.i += 1
+        return float(a[0]), float(a[1])
+
+
+@pytest.fixture(scope="module")
+def env() -> SwingUpEnv:
+    return SwingUpEnv(SHORT, agent_rate_hz=20.0)
+
+
+def test_registered_and_checkers_pass() -> None:
+    made = gym.make(ENV_ID, scenario=SHORT, reward="energy", agent_rate_hz=20.0)
+    assert made.spec is not None and made.spec.id == ENV_ID
+    assert isinstance(made.unwrapped, SwingUpEnv)
+    gym_check_env(made.unwrapped, skip_render_check=True)
+    sb3_check_env(SwingUpEnv(SHORT, reward="paper", agent_rate_hz=20.0), warn=True)
+    assert made.observation_space.shape == (2 * NV,) and made.action_space.shape == (2,)
+    assert np.all(made.action_space.low == -1.0) and np.all(made.action_space.high == 1.0)
+
+
+def _rollout(env: SwingUpEnv, seed: int, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    obs, _ = env.reset(seed=seed)
+    out, rewards = [obs], []
+    for a in actions:
+        obs, r, terminated, truncated, _ = env.step(a)
+        out.append(obs)
+        rewards.append(r)
+        if terminated or truncated:
+            break
+    return np.array(out), np.array(rewards)
+
+
+def test_deterministic_for_a_seed() -> None:
+    rnd = Randomisation(mass=0.1, cable=0.05, noise_q=1e-3, noise_qdot=1e-2)
+    a = SwingUpEnv(SHORT, reward="energy", agent_rate_hz=20.0, q2_0_range=(-0.1, 0.1), randomisation=rnd)
+    b = SwingUpEnv(SHORT, reward="energy", agent_rate_hz=20.0, q2_0_range=(-0.1, 0.1), randomisation=rnd)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(10, 2))
+    oa, ra = _rollout(a, 7, actions)
+    ob, rb = _rollout(b, 7, actions)
+    assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
+    oc, _ = _rollout(b, 8, actions)
+    assert not np.array_equal(oa[0], oc[0])  # another seed draws another initial angle
+
+
+def test_episode_length_and_end(env: SwingUpEnv) -> None:
+    env.reset(seed=0)
+    n = round(SHORT.duration_s * env.agent_rate_hz)
+    for i in range(n):
+        _, _, terminated, truncated, info = env.step(np.zeros(2))
+        assert not terminated
+        assert truncated == (i == n - 1)
+    assert info["t"] == pytest.approx(SHORT.duration_s)
+    with pytest.raises(RuntimeError):
+        env.step(np.zeros(2))
+
+
+def test_matches_episode_run_exactly(env: SwingUpEnv) -> None:
+    """The env drives the same closed loop as Episode.run: same limiter, hold, initial state."""
+    actions = np.random.default_rng(3).uniform(-1, 1, size=(10, 2))
+    obs, _ = _rollout(env, 0, actions)
+    trace = Episode(SHORT, env.plant, env.controller).run(Replay(actions, env.agent_rate_hz), "replay")
+    k = np.arange(len(actions)) * env.hold_steps
+    assert np.array_equal(obs[:-1, :NV], trace.q[k].astype(np.float32))
+    assert np.array_equal(obs[:-1, NV:], trace.qdot[k].astype(np.float32))
+
+
+def test_actions_pass_through_the_reference_limiter(env: SwingUpEnv) -> None:
+    env.reset(seed=0)
+    env.step(np.array([1.0, -1.0]))
+    # 1.2 rad/s for one agent period (0.05 s) from the home pose
+    step = SHORT.rate_limit * env.hold_steps * env.dt
+    assert env.limiter.q == pytest.approx([step, -step], abs=1e-12)
+    assert abs(env.plant.data.qpos[Q5]) <= step and abs(env.plant.data.qpos[Q7]) <= step
+
+
+def test_paper_reward_and_initial_state(env: SwingUpEnv) -> None:
+    obs, info = env.reset(seed=0, options={"q2_0": 0.05})
+    assert obs[Q2] == pytest.approx(0.05) and np.all(obs[NV:] == 0.0)
+    assert info["q2_0"] == 0.05
+    obs, r, *_ = env.step(np.zeros(2))
+    assert r == pytest.approx(math.exp(-5 * abs(float(env.plant.data.qpos[Q2]) - 1)), rel=1e-12)
+    assert paper_reward(1.0) == 1.0 and paper_reward(0.0) == pytest.approx(math.exp(-5))
+
+
+def test_energy_reward_telescopes() -> None:
+    """Without the task-1 term, the shaping sums to energy_weight * (A(end) - A(0))."""
+    e = SwingUpEnv(SHORT, reward="energy", agent_rate_hz=20.0, task1_weight=0.0, energy_weight=3.0)
+    _, info0 = e.reset(seed=0)
+    total, paper_sum = 0.0, 0.0
+    for t in np.arange(10) * 0.05:
+        _, r, terminated, truncated, info = e.step(np.array([math.sin(2.5 * t), 0.0]))
+        total += r
+        paper_sum += paper_reward(float(e.plant.data.qpos[Q2]))
+        if terminated or truncated:
+            break
+    assert total - paper_sum == pytest.approx(3.0 * (info["amplitude"] - info0["amplitude"]), abs=1e-12)
+
+
+def test_task1_penalty_lowers_the_energy_reward() -> None:
+    kw = {"scenario": SHORT, "reward": "energy", "agent_rate_hz": 20.0}
+    a, b = SwingUpEnv(task1_weight=0.0, **kw), SwingUpEnv(task1_weight=1.0, **kw)
+    a.reset(seed=0)
+    b.reset(seed=0)
+    _, ra, *_ = a.step(np.array([1.0, 1.0]))
+    _, rb, _, _, info = b.step(np.array([1.0, 1.0]))
+    excess = max(info["y_e_max_mm"] / TASK1_GOALS[0], info["orientation_max_mrad"] / TASK1_GOALS[1],
+                 info["yaw_max_mrad"] / TASK1_GOALS[2])
+    assert excess > 0.0
+    assert ra - rb == pytest.approx(excess, rel=1e-9)
+
+
+def test_equivalent_amplitude() -> None:
+    w = 2.5
+    assert equivalent_amplitude(0.3, 0.0, w) == pytest.approx(0.3)
+    assert equivalent_amplitude(-0.3, 0.0, w) == pytest.approx(0.3)
+    # passing the bottom at w * a: amplitude a (small swings: A^2 ~ theta^2 + (theta_dot / w)^2)
+    assert equivalent_amplitude(0.0, w * 0.01, w) == pytest.approx(0.01, rel=1e-4)
+    # energy is conserved along a pendulum swing: the same amplitude everywhere on it
+    a = 0.8
+    th = 0.5
+    thd = w * math.sqrt(2 * (math.cos(th) - math.cos(a)))
+    assert equivalent_amplitude(th, thd, w) == pytest.approx(a, rel=1e-12)
+    assert equivalent_amplitude(0.0, 100.0, w) == pytest.approx(math.pi)
+
+
+def test_swing_omega_matches_the_linearisation(env: SwingUpEnv) -> None:
+    from workbench.analysis import linearise
+
+    ep = Episode(Scenario(), env.plant, env.controller)
+    lin = linearise(ep).swing_mode()
+    assert swing_omega(env.plant, env.controller.task1, ep.q_eq) == pytest.approx(
+        lin["natural_frequency_rad_s"], rel=1e-3)
+    assert env.omega == pytest.approx(lin["natural_frequency_rad_s"], rel=1e-3)
+
+
+def test_singular_and_diverged_terminate(monkeypatch: pytest.MonkeyPatch) -> None:
+    e = SwingUpEnv(SHORT, agent_rate_hz=20.0)
+    e.reset(seed=0)
+
+    def singular(cmd):
+        raise SingularJacobian("cond(J_bar) = 1e5 exceeds 1e4")
+
+    monkeypatch.setattr(e.loop, "step", singular)
+    obs, r, terminated, truncated, info = e.step(np.zeros(2))
+    assert terminated and not truncated and info["status"] == "singular" and r == 0.0
+    assert e.observation_space.contains(obs)
+    monkeypatch.undo()
+    e.reset(seed=0)
+    e.plant.data.qvel[Q2] = 1e3
+    obs, r, terminated, truncated, info = e.step(np.zeros(2))
+    assert terminated and info["status"] == "diverged"
+    assert e.observation_space.contains(obs)
+
+
+def test_domain_randomisation_changes_and_restores_the_model() -> None:
+    e = SwingUpEnv(SHORT, agent_rate_hz=20.0, randomisation=Randomisation(mass=0.2, cable=0.1))
+    nominal_mass = e._nominal["body_mass"].copy()
+    nominal_platform = e._nominal["body_pos"][e._platform].copy()
+    _, info = e.reset(seed=1)
+    m = e.plant.model
+    ratio = m.body_mass[1:] / nominal_mass[1:]
+    assert np.all((ratio >= 0.8) & (ratio <= 1.2)) and not np.allclose(ratio, 1.0)
+    s = m.body_pos[e._platform][2] / nominal_platform[2]
+    assert 0.9 <= s <= 1.1 and s == pytest.approx(info["cable_scale"])
+    first = m.body_mass.copy()
+    e.reset(seed=2)
+    assert not np.array_equal(first, m.body_mass)
+    # the controller was rebuilt for the randomised model: task 1 still holds
+    _, _, terminated, _, info = e.step(np.array([0.3, -0.3]))
+    assert not terminated
+    assert info["y_e_max_mm"] <= 0.5 and info["orientation_max_mrad"] <= 2.0
+    with pytest.raises(ValueError):
+        Randomisation(mass=0.7)
+
+
+def test_bad_arguments_are_refused(env: SwingUpEnv) -> None:
+    with pytest.raises(ValueError, match="reward"):
+        SwingUpEnv(SHORT, reward="bogus")
+    with pytest.raises(ValueError, match="agent_rate_hz"):
+        SwingUpEnv(SHORT, agent_rate_hz=0.0)
+    with pytest.raises(ValueError, match="q2_0_range"):
+        SwingUpEnv(SHORT, q2_0_range=(0.2, 0.1))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([np.nan, 0.0]))
+
+
+def test_clear_controller_gives_the_same_episode(env: SwingUpEnv) -> None:
+    """The environment uses make_controller; the oracle implementation gives the same observations."""
+    actions = np.random.default_rng(5).uniform(-1, 1, size=(6, 2))
+    fast, _ = _rollout(env, 0, actions)
+    clear, _ = _rollout(SwingUpEnv(SHORT, agent_rate_hz=20.0, impl="clear"), 0, actions)
+    assert np.allclose(fast, clear, rtol=1e-6, atol=1e-7)
