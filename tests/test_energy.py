@@ -193,8 +193,7 @@ def test_options_are_validated() -> None:
         EnergyPumping()(0.0, np.zeros(10), np.zeros(10))
 
 
-# ---------------------------------------------------------------- the goals (slow: 3 x 15 s)
-@pytest.mark.slow
+# ---------------------------------------------------------------- the goals (3 x 15 s episodes)
 @pytest.mark.parametrize("q2_0, peak_goal", [(0.1, 0.8), (0.0, 0.5), (-0.05, 0.5)])
 def test_goals_15s(q2_0: float, peak_goal: float) -> None:
     trace, ep = run(q2_0, 15.0)

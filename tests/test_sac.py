@@ -196,7 +196,6 @@ def test_shipped_policy_artefacts() -> None:
     assert meta["episodes"] == int(rows[-1]["episodes"])
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(("q2_0", "goal"), [(0.1, 0.32), (0.0, 0.3), (-0.05, 0.3)])
 def test_shipped_policy_swings_up(q2_0: float, goal: float) -> None:
     """The goals of issue 4, measured as `workbench simulate --reference sac --q2-0 X` measures them."""

@@ -165,7 +165,6 @@ def test_closed_loop_replay_reaches_the_predicted_peak() -> None:
     assert m["task1"]["y_e_max_mm"] <= 0.5 and m["task1"]["orientation_max_mrad"] <= 2.0
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("sc", DEFAULT_SCENARIOS[1:], ids=IDS[1:])
 def test_closed_loop_replay_all_defaults(sc: Scenario) -> None:
     ref = make("trajopt")

@@ -651,16 +651,17 @@ def _figure_set(result: CompareResult) -> list[Figure]:
 
     def task1(ax: Any, row: str, r: Any, eps: list[EpisodeOutcome]) -> None:
         e = _first(eps)
-        f = {"y_e [mm]": lambda tr: tr.e1[:, 0] * 1e3, "phi error [mrad]": lambda tr: tr.e1[:, 1] * 1e3,
-             "theta error [mrad]": lambda tr: tr.e1[:, 2] * 1e3, "psi error [mrad]": lambda tr: tr.e1[:, 3] * 1e3,
+        f = {"y_e [mm]": lambda tr: tr.e1[:, 0] * 1e3, "phi [mrad]": lambda tr: tr.euler[:, 0] * 1e3,
+             "theta [mrad]": lambda tr: tr.euler[:, 1] * 1e3, "psi [mrad]": lambda tr: tr.euler[:, 2] * 1e3,
              "q1 [mrad]": lambda tr: tr.q[:, Q1] * 1e3}[row]
         _plot_rows(ax, e, [(row, f, {"color": "0.15"})], dur, False)
 
     pages += _column_pages(result, "Task-1 behaviour",
                            f"The first-priority task the swing must not disturb, q2(0) = {q0} rad: end-effector y "
-                           "error, orientation error about x, y, z (phi, theta, psi: rotation-vector components; "
-                           "the home pose has theta = -pi/2, where Euler angles are singular) and platform yaw q1.",
-                           ["y_e [mm]", "phi error [mrad]", "theta error [mrad]", "psi error [mrad]", "q1 [mrad]"],
+                           "error, end-effector Euler angles about x, y, z (phi, theta, psi) of its deviation "
+                           "R R_ref^T from the held home orientation (the absolute angles sit at the gimbal lock "
+                           "theta = -pi/2), and platform yaw q1.",
+                           ["y_e [mm]", "phi [mrad]", "theta [mrad]", "psi [mrad]", "q1 [mrad]"],
                            task1)
 
     def arm(ax: Any, row: str, r: Any, eps: list[EpisodeOutcome]) -> None:
