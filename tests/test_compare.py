@@ -145,28 +145,28 @@ def test_outputs_exist_and_metrics_are_complete(small) -> None:
 
 
 def test_traces_are_the_episodes(small) -> None:
-    from workbench.compare import load_trace
+    from workbench.episode import Trace
     from workbench.plant import Q2
 
     for r in small["metrics"]:
-        tr = load_trace(small["out"] / r["trace"])
+        tr = Trace.load(small["out"] / r["trace"])
         assert len(tr.t) == 1500
         assert tr.q[0, Q2] == pytest.approx(r["scenario"]["q2_0"], abs=1e-9)
         assert np.max(np.abs(tr.q[:, Q2])) == pytest.approx(r["peak_q2_rad"], rel=1e-12)
 
 
 def test_user_reference_from_a_file_drove_its_episode(small) -> None:
-    from workbench.compare import load_trace
+    from workbench.episode import Trace
 
     lean = [r for r in small["metrics"] if r["reference"] == "Lean"]
     assert len(lean) == 2 and lean[0]["reference_spec"].endswith("my_reference.py:Lean")
-    tr = load_trace(small["out"] / lean[0]["trace"])
+    tr = Trace.load(small["out"] / lean[0]["trace"])
     # what it asked for, rate-limited by the workbench (1.2 rad/s): 0.3 rad is reached after 0.25 s
     assert np.allclose(tr.ref_raw[-1], [0.3, -0.2])
     assert np.allclose(tr.ref[-1], [0.3, -0.2])
     assert np.max(np.abs(np.diff(tr.ref[:, 0]))) <= 1.2e-3 + 1e-12
     hold = next(r for r in small["metrics"] if r["reference"] == "hold")
-    assert np.allclose(load_trace(small["out"] / hold["trace"]).ref, 0.0)
+    assert np.allclose(Trace.load(small["out"] / hold["trace"]).ref, 0.0)
 
 
 def test_pdf_has_the_expected_pages(small) -> None:
@@ -332,7 +332,6 @@ def test_ctrl_c_writes_nothing(tmp_path, monkeypatch) -> None:
 
 # ------------------------------------------------------------------------------ frames and the viewer
 def test_render_frames_offscreen(tmp_path) -> None:
-    from workbench.compare import load_trace  # noqa: F401  (the trace format the renderer reads)
     from workbench.episode import Episode
     from workbench.plant import Q2
     from workbench.reference import Hold

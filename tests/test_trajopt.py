@@ -152,9 +152,10 @@ def test_replay_feedforward_is_consistent() -> None:
         assert np.allclose(lo[0], hi[0], atol=1e-8) and np.allclose(lo[1], hi[1], atol=1e-7)
 
 
-def test_closed_loop_replay_reaches_the_predicted_peak() -> None:
-    """Full 15 s closed loop (q2_0 = 0.1, paper): within 5 % of the optimiser's peak, torque within limits."""
-    sc = Scenario()
+@pytest.mark.parametrize("sc", DEFAULT_SCENARIOS, ids=IDS)
+def test_closed_loop_replay_reaches_the_predicted_peak(sc: Scenario) -> None:
+    """Full 15 s closed loop of every shipped solution: within 5 % of the optimiser's peak, torque
+    within Kinova's limits, task 1 undisturbed; under ``hardware`` also every joint speed."""
     ref = make("trajopt")
     trace = Episode(sc).run(ref, "trajopt")
     m = episode_metrics(trace, sc, "trajopt")
@@ -163,17 +164,6 @@ def test_closed_loop_replay_reaches_the_predicted_peak() -> None:
     assert abs(m["peak_q2_rad"] - predicted) <= 0.05 * predicted
     assert m["limits"]["torque_peak_ratio"] <= 1.0
     assert m["task1"]["y_e_max_mm"] <= 0.5 and m["task1"]["orientation_max_mrad"] <= 2.0
-
-
-@pytest.mark.parametrize("sc", DEFAULT_SCENARIOS[1:], ids=IDS[1:])
-def test_closed_loop_replay_all_defaults(sc: Scenario) -> None:
-    ref = make("trajopt")
-    trace = Episode(sc).run(ref, "trajopt")
-    m = episode_metrics(trace, sc, "trajopt")
-    predicted = ref.solution.predicted_peak
-    assert m["status"] == "ok"
-    assert abs(m["peak_q2_rad"] - predicted) <= 0.05 * predicted
-    assert m["limits"]["torque_peak_ratio"] <= 1.0
     if sc.limits == "hardware":
         assert m["limits"]["speed_peak_ratio"] <= 1.0
 

@@ -140,7 +140,9 @@ class EpisodeOutcome:
     def trace(self) -> Any:
         """The :class:`~workbench.episode.Trace` (loaded on first use), or ``None``."""
         if self._trace is None and self.has_trace:
-            self._trace = load_trace(self.trace_path)  # type: ignore[arg-type]
+            from workbench.episode import Trace
+
+            self._trace = Trace.load(self.trace_path)  # type: ignore[arg-type]
         return self._trace
 
 
@@ -243,26 +245,6 @@ def get_path(obj: dict[str, Any], path: str) -> Any:
             return None
         cur = cur[part]
     return cur
-
-
-def load_trace(path: str | Path) -> Any:
-    """A :class:`~workbench.episode.Trace` from the ``.npz`` :meth:`Trace.save` wrote."""
-    from workbench.episode import Trace
-
-    kw: dict[str, Any] = {}
-    with np.load(path, allow_pickle=False) as z:
-        for f in dataclasses.fields(Trace):
-            if f.name in ("status", "reason"):
-                kw[f.name] = str(z[f.name]) if f.name in z else ""
-            elif f.name == "wall_s":
-                kw[f.name] = float(z[f.name]) if f.name in z else 0.0
-            elif f.name == "meta":
-                continue
-            elif f.name in z:
-                kw[f.name] = np.asarray(z[f.name])
-            else:
-                kw[f.name] = np.zeros((0,))
-    return Trace(**kw)
 
 
 def empty_trace(status: str, reason: str) -> Any:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import io
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +65,22 @@ class Trace:
         arrays = {k: v for k, v in self.__dict__.items() if isinstance(v, np.ndarray)}
         np.savez_compressed(buf, status=self.status, reason=self.reason, wall_s=self.wall_s, **arrays)
         atomic_write_bytes(Path(path), buf.getvalue())
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trace:
+        """A trace from the ``.npz`` that :meth:`save` wrote (``meta`` is not stored)."""
+        kw: dict[str, Any] = {}
+        with np.load(path, allow_pickle=False) as z:
+            for f in fields(cls):
+                if f.name in ("status", "reason"):
+                    kw[f.name] = str(z[f.name]) if f.name in z else ""
+                elif f.name == "wall_s":
+                    kw[f.name] = float(z[f.name]) if f.name in z else 0.0
+                elif f.name == "meta":
+                    continue
+                else:
+                    kw[f.name] = np.asarray(z[f.name]) if f.name in z else np.zeros((0,))
+        return cls(**kw)
 
     def truncated(self, n: int) -> Trace:
         kw = {k: (v[:n] if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}

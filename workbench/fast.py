@@ -174,14 +174,9 @@ def _mass_matrix(topo: np.ndarray, crb: np.ndarray, cdof: np.ndarray, armature: 
 
 
 @njit(**_JIT)
-def _gravity(topo: np.ndarray, cinert: np.ndarray, cdof: np.ndarray, grav: np.ndarray, a: np.ndarray,
-             F: np.ndarray, out: np.ndarray) -> None:
-    """``g(q)`` of eq. (2): Newton-Euler at zero velocity and acceleration (mj_rne's gravity part)."""
-    nb, nv, parent, dofadr, dofnum, dof_body, dof_parent, chain = _topo(topo)
-    a[0] = a[1] = a[2] = 0.0
-    a[3], a[4], a[5] = -grav[0], -grav[1], -grav[2]
-    for b in range(1, nb):
-        _mul_inert(cinert[b], a, F[b])
+def _project_body_forces(nb: int, nv: int, parent: np.ndarray, dof_body: np.ndarray, cdof: np.ndarray,
+                         F: np.ndarray, out: np.ndarray) -> None:
+    """Newton-Euler backward pass: accumulate body forces into their parents, project onto each dof."""
     for b in range(nb - 1, 0, -1):
         p = parent[b]
         if p > 0:
@@ -192,6 +187,18 @@ def _gravity(topo: np.ndarray, cinert: np.ndarray, cdof: np.ndarray, grav: np.nd
         for k in range(6):
             s += cdof[j, k] * F[dof_body[j], k]
         out[j] = s
+
+
+@njit(**_JIT)
+def _gravity(topo: np.ndarray, cinert: np.ndarray, cdof: np.ndarray, grav: np.ndarray, a: np.ndarray,
+             F: np.ndarray, out: np.ndarray) -> None:
+    """``g(q)`` of eq. (2): Newton-Euler at zero velocity and acceleration (mj_rne's gravity part)."""
+    nb, nv, parent, dofadr, dofnum, dof_body, dof_parent, chain = _topo(topo)
+    a[0] = a[1] = a[2] = 0.0
+    a[3], a[4], a[5] = -grav[0], -grav[1], -grav[2]
+    for b in range(1, nb):
+        _mul_inert(cinert[b], a, F[b])
+    _project_body_forces(nb, nv, parent, dof_body, cdof, F, out)
 
 
 @njit(**_JIT)
@@ -226,16 +233,7 @@ def _coriolis_product(topo: np.ndarray, cinert: np.ndarray, cdof: np.ndarray, cv
         _cross_force(U[b], t1, t3)
         for k in range(6):
             F[b, k] += 0.5 * (t2[k] + t3[k])
-    for b in range(nb - 1, 0, -1):
-        p = parent[b]
-        if p > 0:
-            for k in range(6):
-                F[p, k] += F[b, k]
-    for j in range(nv):
-        s = 0.0
-        for k in range(6):
-            s += cdof[j, k] * F[dof_body[j], k]
-        out[j] = s
+    _project_body_forces(nb, nv, parent, dof_body, cdof, F, out)
 
 
 @njit(**_JIT)
