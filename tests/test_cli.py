@@ -48,3 +48,25 @@ def test_help() -> None:
     for cmd in ("simulate", "validate"):
         r = run_cli(cmd, "--help")
         assert r.returncode == 0 and "usage" in r.stdout
+
+
+def test_reference_returning_the_wrong_shape_is_refused(tmp_path) -> None:
+    f = tmp_path / "three.py"
+    f.write_text("class Three:\n    def reset(self, scenario):\n        pass\n"
+                 "    def __call__(self, t, q, qdot):\n        return (0.1, 0.2, 0.3)\n")
+    out = tmp_path / "m.json"
+    r = run_cli("simulate", "--reference", f"{f}:Three", "--duration", "0.5", "--json", str(out))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "shape" in lines[0] and "Three" in lines[0]
+    assert not out.exists()
+
+
+def test_user_reference_from_a_file_runs(tmp_path) -> None:
+    f = tmp_path / "lab.py"
+    f.write_text("import math\n\nclass Lab:\n    rate_hz = 20\n\n    def reset(self, scenario):\n        pass\n\n"
+                 "    def __call__(self, t, q, qdot):\n        a = 0.3 * math.sin(2.535 * t)\n        return a, a\n")
+    out = tmp_path / "m.json"
+    assert main(["simulate", "--reference", f"{f}:Lab", "--duration", "2", "--json", str(out)]) == 0
+    m = json.loads(out.read_text())
+    assert m["status"] == "ok" and m["task1"]["y_e_max_mm"] <= 0.5
