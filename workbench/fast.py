@@ -673,6 +673,23 @@ def _sigma_max(A: np.ndarray, n: int, G: np.ndarray, L: np.ndarray, y: np.ndarra
 # ----------------------------------------------------------------------------- the controller (eq. 9)
 
 
+
+@njit(**_JIT)
+def _task_coriolis(L: np.ndarray, nv: int, Jb: np.ndarray, J1d: np.ndarray, cx: np.ndarray, x: np.ndarray,
+                   ax: np.ndarray, out: np.ndarray) -> None:
+    """``out = J_bar M^-1 (C x) - [J1_dot x; 0]``: the bracket of ``mu x`` (eq. 8) before ``Lambda``."""
+    _solve_vec(L, nv, cx, ax)
+    for r in range(nv):
+        s = 0.0
+        for j in range(nv):
+            s += Jb[r, j] * ax[j]
+        out[r] = s
+    for r in range(M1):
+        s = 0.0
+        for j in range(nv):
+            s += J1d[r, j] * x[j]
+        out[r] -= s
+
 @njit(**_JIT)
 def _control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.ndarray, crb: np.ndarray,
              subtree_com: np.ndarray, site_xpos: np.ndarray, site_xmat: np.ndarray, act_moment: np.ndarray,
@@ -843,17 +860,7 @@ def _control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.nd
         _velocity_products(topo, cinert, cdof, cvel, cdd, qvel, x1, x2, W6, WV, cx1, cx2, mx1)
         # top: (mu x2)[:M1] = [Lambda (J_bar M^-1 C x2 - J_bar_dot x2)][:M1]; J_bar_dot x2 enters only
         # through its first block J1_dot x2 (Lambda is block-diagonal), or [J1_dot; 0] without projection
-        _solve_vec(L, nv, cx2, ax)
-        for r in range(nv):
-            s = 0.0
-            for j in range(nv):
-                s += Jb[r, j] * ax[j]
-            r3[r] = s
-        for r in range(M1):
-            s = 0.0
-            for j in range(nv):
-                s += J1d[r, j] * x2[j]
-            r3[r] -= s
+        _task_coriolis(L, nv, Jb, J1d, cx2, x2, ax, r3)
         if projection:
             for a in range(M1):
                 s = 0.0
@@ -893,17 +900,7 @@ def _control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.nd
                     s += Lam2[a, b] * r3[b]
                 coupled[M1 + a] = s
         else:  # (mu x1)[M1:] = [Lambda (J_bar M^-1 C x1 - [J1_dot x1; 0])][M1:]
-            _solve_vec(L, nv, cx1, ax)
-            for r in range(nv):
-                s = 0.0
-                for j in range(nv):
-                    s += Jb[r, j] * ax[j]
-                r3[r] = s
-            for r in range(M1):
-                s = 0.0
-                for j in range(nv):
-                    s += J1d[r, j] * x1[j]
-                r3[r] -= s
+            _task_coriolis(L, nv, Jb, J1d, cx1, x1, ax, r3)
             for a in range(M2):
                 s = 0.0
                 for b in range(nv):
