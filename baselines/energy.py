@@ -113,10 +113,10 @@ import mujoco
 import numpy as np
 from scipy.special import ellipk
 
-from workbench.equilibrium import SwingEnergy, consistent_configuration, hanging_equilibrium
-from workbench.plant import KINOVA_SPEED_LIMIT, Q2, Q5, Q7, Plant
+from workbench.plant.equilibrium import SwingEnergy, consistent_configuration, hanging_equilibrium
+from workbench.plant.model import KINOVA_SPEED_LIMIT, Q2, Q5, Q7, Plant
+from workbench.plant.tasks import Task1
 from workbench.scenario import Scenario
-from workbench.tasks import Task1
 
 #: The elbows this law moves (indices into q).
 ELBOWS = (Q5, Q7)

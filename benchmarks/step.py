@@ -44,12 +44,12 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from workbench import fast as F  # noqa: E402
-from workbench.controller import HierarchicalController, TaskReference, make_controller  # noqa: E402
-from workbench.episode import ClosedLoop, Episode  # noqa: E402
+from workbench.control import HierarchicalController, TaskReference, make_controller  # noqa: E402
 from workbench.io import atomic_write_json  # noqa: E402
-from workbench.plant import NV, Plant  # noqa: E402
-from workbench.reference import Hold, Sine  # noqa: E402
+from workbench.plant.model import NV, Plant  # noqa: E402
+from workbench.references import Hold, Sine  # noqa: E402
 from workbench.scenario import Scenario  # noqa: E402
+from workbench.sim import ClosedLoop, Episode  # noqa: E402
 
 
 # --------------------------------------------------------------------------- timers

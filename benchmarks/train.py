@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-from workbench.env import SwingUpEnv  # noqa: E402
 from workbench.io import atomic_write_json, dumps  # noqa: E402
+from workbench.sim.env import SwingUpEnv  # noqa: E402
 
 
 class DummyEnv(gym.Env):

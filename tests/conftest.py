@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from workbench.controller import HierarchicalController
-from workbench.episode import Episode
-from workbench.plant import Plant
+from workbench.control import HierarchicalController
+from workbench.plant.model import Plant
 from workbench.scenario import Scenario
+from workbench.sim.runner import Episode
 
 
 @pytest.fixture(scope="session")

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from baselines.casadi_model import CasadiModel, quat_to_mat
-from workbench.plant import NV, Plant
+from baselines.trajopt.casadi_model import CasadiModel, quat_to_mat
+from workbench.plant.model import NV, Plant
 
 REL = 1e-8
 

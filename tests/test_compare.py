@@ -145,8 +145,8 @@ def test_outputs_exist_and_metrics_are_complete(small) -> None:
 
 
 def test_traces_are_the_episodes(small) -> None:
-    from workbench.episode import Trace
-    from workbench.plant import Q2
+    from workbench.plant.model import Q2
+    from workbench.sim.trace import Trace
 
     for r in small["metrics"]:
         tr = Trace.load(small["out"] / r["trace"])
@@ -156,7 +156,7 @@ def test_traces_are_the_episodes(small) -> None:
 
 
 def test_user_reference_from_a_file_drove_its_episode(small) -> None:
-    from workbench.episode import Trace
+    from workbench.sim.trace import Trace
 
     lean = [r for r in small["metrics"] if r["reference"] == "Lean"]
     assert len(lean) == 2 and lean[0]["reference_spec"].endswith("my_reference.py:Lean")
@@ -332,11 +332,11 @@ def test_ctrl_c_writes_nothing(tmp_path, monkeypatch) -> None:
 
 # ------------------------------------------------------------------------------ frames and the viewer
 def test_render_frames_offscreen(tmp_path) -> None:
-    from workbench.episode import Episode
-    from workbench.plant import Q2
-    from workbench.reference import Hold
-    from workbench.render import RenderJob, RenderUnavailable, render_job
+    from workbench.plant.model import Q2
+    from workbench.references import Hold
     from workbench.scenario import Scenario
+    from workbench.sim.render import RenderJob, RenderUnavailable, render_job
+    from workbench.sim.runner import Episode
 
     trace = Episode(Scenario(q2_0=0.4, duration_s=0.7)).run(Hold(), "hold")
     trace.save(tmp_path / "t.npz")
@@ -358,10 +358,10 @@ def test_render_frames_offscreen(tmp_path) -> None:
 
 
 def test_no_gl_backend_still_gives_a_report_saying_why(tmp_path, monkeypatch) -> None:
-    import workbench.render
+    import workbench.sim.render
     from workbench.compare import compare
 
-    monkeypatch.setattr(workbench.render, "candidate_backends", lambda: ["nonexistent"])
+    monkeypatch.setattr(workbench.sim.render, "candidate_backends", lambda: ["nonexistent"])
     result = compare(_tiny(render=True), tmp_path / "out")
     assert result.render.unavailable and "nonexistent" in result.render.unavailable
     pages = pdf_pages(tmp_path / "out" / "report.pdf")
@@ -406,8 +406,8 @@ class FakeViewer:
 def test_view_drives_the_closed_loop_in_the_viewer(capsys) -> None:
     import types
 
-    from workbench.commands.view import _watch
-    from workbench.reference import Sine
+    from workbench.cli.view import _watch
+    from workbench.references import Sine
     from workbench.scenario import Scenario
 
     handles = []

@@ -4,10 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from workbench.analysis import invariants, random_state
-from workbench.controller import HierarchicalController, TaskReference
-from workbench.plant import NV, Q2, Plant
-from workbench.tasks import M1, Task1, rotvec
+from workbench.analysis.validation import invariants, random_state
+from workbench.control import HierarchicalController, TaskReference
+from workbench.plant.model import NV, Q2, Plant
+from workbench.plant.tasks import M1, Task1, rotvec
 
 
 def _data(plant: Plant, q: np.ndarray, qdot: np.ndarray) -> mujoco.MjData:
@@ -118,7 +118,7 @@ def test_swing_axis_modes(plant: Plant, mode: str) -> None:
 
 
 def test_singular_jacobian_is_refused(plant: Plant) -> None:
-    from workbench.controller import SingularJacobian
+    from workbench.control import SingularJacobian
     ctrl = HierarchicalController(plant, cond_limit=1e4)
     q = plant.home_q.copy()
     q[8] = 0.0  # q9 = 0: spherical wrist singular (controller.md, "singular wrist")

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from baselines.energy import EnergyPumping, Governor, SoftTriangle
-from workbench.episode import Episode, Trace
-from workbench.metrics import episode_metrics
-from workbench.plant import Q2
-from workbench.reference import Hold, make
+from workbench.analysis.metrics import episode_metrics
+from workbench.plant.model import Q2
+from workbench.references import Hold, make
 from workbench.scenario import Scenario
+from workbench.sim.runner import Episode
+from workbench.sim.trace import Trace
 
 
 def run(q2_0: float, duration_s: float, reference=None, **scenario) -> tuple[Trace, Episode]:

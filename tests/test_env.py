@@ -8,8 +8,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from workbench.controller import SingularJacobian
-from workbench.env import (
+from workbench.control import SingularJacobian
+from workbench.plant.model import NV, Q2, Q5, Q7
+from workbench.scenario import Scenario
+from workbench.sim.env import (
     ENV_ID,
     TASK1_GOALS,
     Randomisation,
@@ -18,9 +20,7 @@ from workbench.env import (
     paper_reward,
     swing_omega,
 )
-from workbench.episode import Episode
-from workbench.plant import NV, Q2, Q5, Q7
-from workbench.scenario import Scenario
+from workbench.sim.runner import Episode
 
 SHORT = Scenario(duration_s=0.5)
 
@@ -161,7 +161,7 @@ def test_equivalent_amplitude() -> None:
 
 
 def test_swing_omega_matches_the_linearisation(env: SwingUpEnv) -> None:
-    from workbench.analysis import linearise
+    from workbench.analysis.linearise import linearise
 
     ep = Episode(Scenario(), env.plant, env.controller)
     lin = linearise(ep).swing_mode()

@@ -5,12 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from workbench.analysis import decoupling, linearise, measured_period, simulated_period
-from workbench.episode import Episode
-from workbench.metrics import episode_metrics
-from workbench.plant import Q2
-from workbench.reference import Hold, Sine
+from workbench.analysis.linearise import linearise, measured_period, simulated_period
+from workbench.analysis.metrics import episode_metrics
+from workbench.analysis.validation import decoupling
+from workbench.plant.model import Q2
+from workbench.references import Hold, Sine
 from workbench.scenario import Scenario
+from workbench.sim.runner import Episode
 
 METRIC_KEYS = {"reference", "scenario", "status", "reason", "peak_q2_rad", "q2_at_end_rad", "energy_gain_J",
                "task1", "thrust", "limits", "wall_s", "real_time_factor"}

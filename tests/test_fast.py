@@ -15,14 +15,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from workbench.analysis import M_dot, random_state
-from workbench.controller import HierarchicalController, SingularJacobian, TaskReference, make_controller
-from workbench.episode import ClosedLoop, Episode, FastReferenceLimiter, euler_rows
-from workbench.fast import FastControlOutput, FastHierarchicalController
-from workbench.plant import NV, Q2, Q5, Q7, Plant
-from workbench.reference import ElbowSample, Hold, ReferenceLimiter, Sine, normalise
+from workbench.analysis.validation import M_dot, random_state
+from workbench.control import HierarchicalController, SingularJacobian, TaskReference, make_controller
+from workbench.control.compiled import FastControlOutput, FastHierarchicalController
+from workbench.plant.model import NV, Q2, Q5, Q7, Plant
+from workbench.plant.tasks import M1, euler_xyz
+from workbench.references import ElbowSample, Hold, ReferenceLimiter, Sine, normalise
+from workbench.references.shaping import FastReferenceLimiter
 from workbench.scenario import Scenario
-from workbench.tasks import M1, euler_xyz
+from workbench.sim.closed_loop import ClosedLoop
+from workbench.sim.runner import Episode
+from workbench.sim.trace import euler_rows
 
 PARTS = ("tau", "g", "tau_u", "JbarT_F", "u_p", "e1", "v", "F")
 
@@ -253,7 +256,7 @@ def test_episodes_are_deterministic(plant: Plant) -> None:
 
 def _plain_run(ep: Episode, reference, name: str):
     """Episode.run as first written (per-step copies, ReferenceLimiter, euler_xyz): the loop's oracle."""
-    from workbench.episode import DIVERGENCE_SPEED
+    from workbench.sim.closed_loop import DIVERGENCE_SPEED
 
     sc, plant, loop = ep.scenario, ep.plant, ep.loop
     d, dt = plant.data, plant.dt

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from workbench.analysis import M_dot, random_state
-from workbench.plant import NV, Q2, Q5, Q7, Q9, Plant
+from workbench.analysis.validation import M_dot, random_state
+from workbench.plant.model import NV, Q2, Q5, Q7, Q9, Plant
 
 # plant.md: cable 0.3 kg, platform 4.0 kg, Kinova link table masses (sum 8.19 kg, paper 8.2 kg)
 LINK_MASSES = [1.697, 1.3773, 1.1636, 1.1636, 0.9302, 0.6781, 0.6781, 0.5]

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from workbench.reference import (
+from workbench.errors import ScenarioError
+from workbench.references import (
     ElbowSample,
     Hold,
     ReferenceLimiter,
@@ -13,7 +14,7 @@ from workbench.reference import (
     normalise,
     resolve,
 )
-from workbench.scenario import Scenario, ScenarioError
+from workbench.scenario import Scenario
 
 
 def test_normalise_forms() -> None:
@@ -59,7 +60,7 @@ def test_sine_feedforward_is_the_derivative() -> None:
 
 def test_registry_resolves_builtins_and_module_paths(tmp_path) -> None:
     assert resolve("hold") is Hold
-    assert resolve("workbench.reference:Sine") is Sine
+    assert resolve("workbench.references.builtins:Sine") is Sine
     f = tmp_path / "mine.py"
     f.write_text("class Mine:\n    def reset(self, scenario):\n        pass\n"
                  "    def __call__(self, t, q, qdot):\n        return (0.1, -0.1)\n")

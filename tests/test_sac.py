@@ -7,23 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines.sac import (
-    CURVE_COLUMNS,
-    DEFAULT_POLICY,
-    EVAL_COLUMNS,
-    SACConfig,
-    SACReference,
-    evaluate,
-    policy_bytes,
-    train,
-)
+from baselines.sac.reference import DEFAULT_POLICY, SACReference
+from baselines.sac.training import CURVE_COLUMNS, EVAL_COLUMNS, SACConfig, evaluate, policy_bytes, train
+from workbench.analysis.metrics import episode_metrics
 from workbench.cli import main
-from workbench.env import SwingUpEnv, observation
-from workbench.episode import Episode
-from workbench.metrics import episode_metrics
-from workbench.plant import NV, Q2
-from workbench.reference import check_protocol
+from workbench.plant.model import NV, Q2
+from workbench.references import check_protocol
 from workbench.scenario import Scenario
+from workbench.sim.env import SwingUpEnv, observation
+from workbench.sim.runner import Episode
 
 RATE = 50.0  # a fast agent over short episodes keeps the smoke runs quick
 TINY = {"net_arch": [16, 16], "agent_rate_hz": RATE, "duration_s": 0.2, "learning_starts": 20, "batch_size": 16,

@@ -7,25 +7,25 @@ import mujoco
 import numpy as np
 import pytest
 
-from baselines.trajopt import (
+from baselines.trajopt.ocp import (
     NU,
     OCPSettings,
     PlanarSwing,
     Solution,
     SwingUpOCP,
-    TrajOpt,
     TrajOptCacheMissing,
     cache_path,
     problem_key,
 )
+from baselines.trajopt.reference import TrajOpt
+from workbench.analysis.metrics import episode_metrics
 from workbench.cli import main
-from workbench.episode import Episode
-from workbench.equilibrium import consistent_configuration
-from workbench.metrics import episode_metrics
-from workbench.plant import KINOVA_SPEED_LIMIT, KINOVA_TORQUE_LIMIT, NV, Q2, Plant
-from workbench.reference import make
+from workbench.plant.equilibrium import consistent_configuration
+from workbench.plant.model import KINOVA_SPEED_LIMIT, KINOVA_TORQUE_LIMIT, NV, Q2, Plant
+from workbench.plant.tasks import Task1
+from workbench.references import make
 from workbench.scenario import Scenario
-from workbench.tasks import Task1
+from workbench.sim.runner import Episode
 
 DEFAULT_SCENARIOS = [Scenario(q2_0=q2, limits=lim) for q2 in (0.1, 0.0, -0.05) for lim in ("paper", "hardware")]
 IDS = [f"q2_{s.q2_0:+.2f}-{s.limits}" for s in DEFAULT_SCENARIOS]
@@ -178,7 +178,7 @@ def test_key_depends_on_plant_scenario_and_limits(tmp_path: Path) -> None:
                     Scenario(duration_s=10.0), Scenario(ref_max=0.9)):
         assert problem_key(changed, st) != base
     assert problem_key(Scenario(), OCPSettings(accel_limit=5.0)) != base
-    from workbench.plant import default_model_path
+    from workbench.plant.model import default_model_path
     other = tmp_path / "sam.xml"
     other.write_bytes(default_model_path().read_bytes() + b"\n<!-- edited -->\n")
     assert problem_key(Scenario(), st, other) != base

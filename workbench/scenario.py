@@ -13,12 +13,10 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+from workbench.errors import ScenarioError
+
 MODES = ("passive", "paper")
 LIMIT_PROFILES = ("paper", "hardware")
-
-
-class ScenarioError(ValueError):
-    """A scenario value is out of range or of the wrong type (one-line message)."""
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,169 @@
+"""``workbench train sac``: train the SAC reference on ``workbench/SwingUp-v0``.
+
+The algorithm lives in ``baselines/sac.py`` (``workbench`` never imports ``baselines`` at
+import time; this command loads it when run).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from workbench.cli.common import finite_float
+from workbench.scenario import MODES
+
+ALGORITHMS = ("sac",)
+DEFAULT_STEPS = 45_000
+
+
+def _int_range(lo: int, hi: int, what: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: {lo} to {hi} {what})") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [{lo}, {hi}] {what}")
+        return value
+
+    return parse
+
+
+def _layers(text: str) -> list[int]:
+    try:
+        widths = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated layer widths, e.g. 256,256") from None
+    if not widths or len(widths) > 8 or any(not 1 <= w <= 4096 for w in widths):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 1 to 8 layer widths in [1, 4096]")
+    return widths
+
+
+def _angle_range(text: str) -> list[float] | None:
+    if text.lower() == "none":
+        return None
+    parts = text.split(",")
+    try:
+        lo, hi = (float(x) for x in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected LO,HI in radians (or none)") from None
+    if not -1.5 <= lo <= hi <= 1.5:
+        raise argparse.ArgumentTypeError(f"{text!r}: need -1.5 <= LO <= HI <= 1.5 rad")
+    return [lo, hi]
+
+
+def _angles(text: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated angles in radians") from None
+    if not values or any(not -1.5 <= v <= 1.5 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: angles must lie in [-1.5, 1.5] rad")
+    return values
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from workbench.sim.env import DEFAULT_AGENT_RATE_HZ, DEFAULT_ENERGY_WEIGHT, DEFAULT_TASK1_WEIGHT, REWARDS
+
+    p = sub.add_parser("train", help="train a learned reference (SAC)",
+                       description="Train stable-baselines3's SAC on workbench/SwingUp-v0 with a progress bar, "
+                       "periodic evaluation, checkpoints and resume (Ctrl-C saves a checkpoint). Writes "
+                       "policy.zip, reward_curve.csv, eval.csv and metadata.json to --out.")
+    p.add_argument("algorithm", choices=ALGORITHMS, help="the algorithm (sac)")
+    p.add_argument("--reward", choices=REWARDS, default="energy",
+                   help="paper: exp(-5|q2-1|); energy: that plus the rise of the swing's equivalent amplitude, "
+                   "minus a task-1 error penalty (default energy)")
+    p.add_argument("--energy-weight", type=finite_float(0.0, 1000.0, "1/rad"), default=DEFAULT_ENERGY_WEIGHT,
+                   help=f"weight of the amplitude rise in the energy reward (default {DEFAULT_ENERGY_WEIGHT:g})")
+    p.add_argument("--task1-weight", type=finite_float(0.0, 1000.0, ""), default=DEFAULT_TASK1_WEIGHT,
+                   help="weight of the task-1 error (over its goal) in the energy reward "
+                   f"(default {DEFAULT_TASK1_WEIGHT:g}; 0: none)")
+    p.add_argument("--steps", type=_int_range(1, 10_000_000, "agent steps"), default=None,
+                   help=f"total agent steps (default {DEFAULT_STEPS} = 300 episodes of 15 s at 10 Hz; "
+                   "with --resume: the checkpoint's total unless given)")
+    p.add_argument("--agent-rate", type=finite_float(0.5, 1000.0, "Hz"), default=DEFAULT_AGENT_RATE_HZ,
+                   help=f"agent rate [Hz] (default {DEFAULT_AGENT_RATE_HZ:g}); the controller runs at 1 kHz")
+    p.add_argument("--net", type=_layers, default=[256, 256, 256, 256], metavar="W,W,...",
+                   help="hidden layers of actor and critics (default 256,256,256,256, the paper's)")
+    p.add_argument("--gamma", type=finite_float(0.5, 0.9999, ""), default=0.99, help="discount (default 0.99)")
+    p.add_argument("--learning-rate", type=finite_float(1e-6, 1e-1, ""), default=3e-4, help="(default 3e-4)")
+    p.add_argument("--batch-size", type=_int_range(1, 65536, ""), default=256, help="(default 256)")
+    p.add_argument("--buffer-size", type=_int_range(1, 10_000_000, "transitions"), default=100_000,
+                   help="replay buffer (default 100000)")
+    p.add_argument("--learning-starts", type=_int_range(0, 10_000_000, "steps"), default=1500,
+                   help="random-action steps before learning (default 1500 = 10 episodes)")
+    p.add_argument("--train-freq", type=_int_range(1, 10_000, "steps"), default=1,
+                   help="agent steps between updates (default 1)")
+    p.add_argument("--gradient-steps", type=_int_range(1, 10_000, ""), default=1,
+                   help="gradient steps per update (default 1: one per agent step)")
+    p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), default=0.1, metavar="RAD",
+                   help="initial swing angle when --q2-0-range is none (default 0.1, the paper's)")
+    p.add_argument("--q2-0-range", type=_angle_range, default=[-0.1, 0.1], metavar="LO,HI",
+                   help="draw each episode's initial angle uniformly from [LO, HI] (default -0.1,0.1; none: --q2-0)")
+    p.add_argument("--duration", type=finite_float(0.01, 600, "s"), default=15.0, metavar="S",
+                   help="episode length [s] (default 15, the paper's)")
+    p.add_argument("--mode", choices=MODES, default="passive", help="swing axis (default passive)")
+    p.add_argument("--eval-q2-0", type=_angles, default=[0.1, 0.0, -0.05], metavar="A,B,...",
+                   help="initial angles of the periodic deterministic evaluation (default 0.1,0,-0.05)")
+    p.add_argument("--eval-every", type=_int_range(1, 10_000_000, "steps"), default=3000,
+                   help="evaluate every N agent steps; the best policy is kept (default 3000)")
+    p.add_argument("--checkpoint-every", type=_int_range(1, 10_000_000, "steps"), default=5000,
+                   help="checkpoint every N agent steps (default 5000)")
+    p.add_argument("--max-wall", type=finite_float(1.0, 1e7, "s"), default=None, metavar="S",
+                   help="stop after S seconds of wall time (summed over resumed sessions), then evaluate and save")
+    p.add_argument("--rand-mass", type=finite_float(0.0, 0.49, ""), default=0.0, metavar="FRAC",
+                   help="domain randomisation: scale each body's mass and inertia by U(1-FRAC, 1+FRAC)")
+    p.add_argument("--rand-cable", type=finite_float(0.0, 0.49, ""), default=0.0, metavar="FRAC",
+                   help="domain randomisation: scale the cable length by U(1-FRAC, 1+FRAC)")
+    p.add_argument("--noise-q", type=finite_float(0.0, 1.0, "rad"), default=0.0, metavar="STD",
+                   help="sensor noise on the observed q [rad]")
+    p.add_argument("--noise-qdot", type=finite_float(0.0, 1.0, "rad/s"), default=0.0, metavar="STD",
+                   help="sensor noise on the observed qdot [rad/s]")
+    p.add_argument("--seed", type=_int_range(0, 2**31 - 1, ""), default=0, help="(default 0)")
+    p.add_argument("--threads", type=_int_range(1, 256, ""), default=1, help="torch threads (default 1)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="policy, reward curve and metadata (default models/sac)")
+    p.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
+                   help="checkpoints and replay buffer (default runs/sac)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from --run-dir's last checkpoint with its settings (--steps may raise the total, "
+                   "--max-wall replaces the wall-time limit)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from baselines.sac.training import DEFAULT_OUT, DEFAULT_RUN_DIR, SACConfig, train
+    from workbench.errors import UsageError
+
+    try:
+        config = SACConfig(reward=args.reward, energy_weight=args.energy_weight,
+                           task1_weight=args.task1_weight, agent_rate_hz=args.agent_rate,
+                           total_timesteps=args.steps or (1 if args.resume else DEFAULT_STEPS),
+                           net_arch=args.net, gamma=args.gamma,
+                           learning_rate=args.learning_rate, batch_size=args.batch_size,
+                           buffer_size=args.buffer_size, learning_starts=args.learning_starts,
+                           train_freq=args.train_freq, gradient_steps=args.gradient_steps, q2_0=args.q2_0,
+                           duration_s=args.duration, mode=args.mode,
+                           q2_0_range=args.q2_0_range, eval_every=args.eval_every, eval_q2_0=args.eval_q2_0,
+                           checkpoint_every=args.checkpoint_every,
+                           max_wall_s=args.max_wall, randomise_mass=args.rand_mass,
+                           randomise_cable=args.rand_cable, noise_q=args.noise_q, noise_qdot=args.noise_qdot,
+                           seed=args.seed, threads=args.threads)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    out = args.out or DEFAULT_OUT
+    run_dir = args.run_dir or DEFAULT_RUN_DIR
+    try:
+        result = train(config, out, run_dir, resume=args.resume, progress=not args.no_progress)
+    except FileNotFoundError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"SAC ({result.metadata['reward']} reward): {result.timesteps} steps, {result.episodes} episodes, "
+          f"{result.wall_s:.0f} s wall; best evaluation score {result.best_score:.3f} "
+          "(worst peak |q2| [rad], minus 1 if task 1 missed its goals)")
+    print(f"  wrote {out / 'policy.zip'}, {out / 'reward_curve.csv'}, {out / 'metadata.json'}; "
+          f"checkpoint in {run_dir}")
+    if result.interrupted:
+        print(f"  interrupted: resume with `workbench train sac --resume --run-dir {run_dir} --out {out}`")
+        return 130
+    return 0

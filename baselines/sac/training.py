@@ -1,0 +1,442 @@
+"""Soft Actor-Critic (paper sections 4-5): training on ``workbench/SwingUp-v0`` and the SAC reference.
+
+* :func:`train` trains stable-baselines3's SAC with a progress bar, periodic deterministic
+  evaluation from several initial angles (the best policy is kept), periodic checkpoints with
+  the replay buffer, and resume after an interruption (Ctrl-C or SIGTERM save a checkpoint
+  first).  It writes, in the output folder (default ``models/sac``): ``policy.zip`` (the
+  policy, without optimiser state, loadable with ``SAC.load``), ``reward_curve.csv``
+  (``timesteps,episodes,wall_s,mean_episode_reward``, one row per episode, the mean over the
+  last ``curve_window`` episodes), ``eval.csv`` and ``metadata.json`` (steps, episodes, wall
+  time, machine, package versions, configuration, reward).  Checkpoints go to the run folder
+  (default ``runs/sac``).  Training stops at ``total_timesteps`` or, if set, after
+  ``max_wall_s`` seconds of wall time (summed over resumed sessions).
+* :class:`SACReference` loads a saved policy and acts through the Reference protocol at the
+  agent rate it was trained at.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import platform
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from datetime import UTC, datetime
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from workbench.paths import RUNS_DIR, SAC_DIR
+from workbench.scenario import Scenario
+from workbench.sim.env import (
+    DEFAULT_AGENT_RATE_HZ,
+    DEFAULT_ENERGY_WEIGHT,
+    DEFAULT_TASK1_WEIGHT,
+    REWARDS,
+    TASK1_GOALS,
+    Randomisation,
+    SwingUpEnv,
+)
+
+DEFAULT_OUT = SAC_DIR
+DEFAULT_RUN_DIR = RUNS_DIR / "sac"
+DEFAULT_POLICY = DEFAULT_OUT / "policy.zip"
+CURVE_COLUMNS = ("timesteps", "episodes", "wall_s", "mean_episode_reward")
+EVAL_COLUMNS = ("timesteps", "episodes", "wall_s", "q2_0", "episode_reward", "peak_q2_rad", "status",
+                "y_e_max_mm", "orientation_max_mrad", "yaw_max_mrad")
+
+
+@dataclass
+class SACConfig:
+    """Everything that defines a training run (stored in the metadata and the checkpoint)."""
+
+    reward: str = "energy"
+    energy_weight: float = DEFAULT_ENERGY_WEIGHT
+    task1_weight: float = DEFAULT_TASK1_WEIGHT
+    agent_rate_hz: float = DEFAULT_AGENT_RATE_HZ
+    total_timesteps: int = 45_000
+    net_arch: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
+    gamma: float = 0.99
+    learning_rate: float = 3e-4
+    batch_size: int = 256
+    buffer_size: int = 100_000
+    learning_starts: int = 1500
+    train_freq: int = 1
+    gradient_steps: int = 1
+    tau: float = 0.005
+    ent_coef: str = "auto"
+    q2_0: float = 0.1
+    q2_0_range: list[float] | None = field(default_factory=lambda: [-0.1, 0.1])
+    duration_s: float = 15.0
+    mode: str = "passive"
+    randomise_mass: float = 0.0
+    randomise_cable: float = 0.0
+    noise_q: float = 0.0
+    noise_qdot: float = 0.0
+    eval_every: int = 3000
+    eval_q2_0: list[float] = field(default_factory=lambda: [0.1, 0.0, -0.05])
+    checkpoint_every: int = 5000
+    max_wall_s: float | None = None
+    curve_window: int = 10
+    seed: int = 0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward {self.reward!r}: allowed values are {', '.join(REWARDS)}")
+        for name in ("total_timesteps", "batch_size", "buffer_size", "train_freq", "gradient_steps",
+                     "eval_every", "checkpoint_every", "curve_window", "threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} = {value!r}: expected a positive integer")
+        if not self.net_arch or any(int(n) < 1 for n in self.net_arch):
+            raise ValueError(f"net_arch = {self.net_arch!r}: expected positive layer widths")
+        if self.max_wall_s is not None and not self.max_wall_s > 0.0:
+            raise ValueError(f"max_wall_s = {self.max_wall_s!r}: must be > 0 s")
+        if not 0.0 < self.gamma < 1.0:
+            raise ValueError(f"gamma = {self.gamma!r}: allowed range is (0, 1)")
+        self.net_arch = [int(n) for n in self.net_arch]
+        self.scenario()  # validates q2_0, duration, mode
+        self.randomisation()
+
+    def scenario(self) -> Scenario:
+        return Scenario(q2_0=self.q2_0, duration_s=self.duration_s, mode=self.mode, seed=self.seed)
+
+    def randomisation(self) -> Randomisation:
+        return Randomisation(self.randomise_mass, self.randomise_cable, self.noise_q, self.noise_qdot)
+
+    def make_env(self, randomise: bool = True) -> SwingUpEnv:
+        """The training environment (``randomise=False``: the nominal one used for evaluation)."""
+        return SwingUpEnv(self.scenario(), reward=self.reward, agent_rate_hz=self.agent_rate_hz,
+                          q2_0_range=tuple(self.q2_0_range) if self.q2_0_range else None,
+                          energy_weight=self.energy_weight, task1_weight=self.task1_weight,
+                          randomisation=self.randomisation() if randomise else None)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SACConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+# ---------------------------------------------------------------------- environment facts
+def machine_info() -> dict[str, Any]:
+    """Where a run happened."""
+    import torch
+
+    return {"node": platform.node(), "platform": platform.platform(), "machine": platform.machine(),
+            "processor": platform.processor(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
+            "torch_threads": torch.get_num_threads()}
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages a policy depends on."""
+    out = {}
+    for name in ("swing-up-workbench", "stable-baselines3", "gymnasium", "torch", "mujoco", "numpy"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+# ---------------------------------------------------------------------- evaluation
+def rollout(env: SwingUpEnv, act: Callable[[np.ndarray], np.ndarray], q2_0: float) -> dict[str, Any]:
+    """One deterministic episode from ``q2_0``: return, peak |q2|, status, task-1 error maxima."""
+    obs, _ = env.reset(seed=0, options={"q2_0": q2_0})
+    total, info = 0.0, {}
+    e1 = {"y_e_max_mm": 0.0, "orientation_max_mrad": 0.0, "yaw_max_mrad": 0.0}
+    while True:
+        obs, r, terminated, truncated, info = env.step(act(obs))
+        total += r
+        for key in e1:
+            e1[key] = max(e1[key], info[key])
+        if terminated or truncated:
+            break
+    return {"q2_0": q2_0, "episode_reward": total, "peak_q2_rad": info["peak_q2"], "status": info["status"], **e1}
+
+
+def evaluate(model: Any, env: SwingUpEnv, q2_0s: Sequence[float]) -> list[dict[str, Any]]:
+    """Deterministic episodes of ``model`` (anything with SB3's ``predict``) from each initial angle."""
+    def act(obs: np.ndarray) -> np.ndarray:
+        return model.predict(obs, deterministic=True)[0]
+
+    return [rollout(env, act, float(q)) for q in q2_0s]
+
+
+def meets_task1_goals(result: dict[str, Any]) -> bool:
+    """Whether an evaluation episode kept task 1 within the goals (0.5 mm, 2 mrad, 2 mrad)."""
+    return all(result[k] <= g for k, g in zip(("y_e_max_mm", "orientation_max_mrad", "yaw_max_mrad"),
+                                               TASK1_GOALS, strict=True))
+
+
+def eval_score(results: list[dict[str, Any]]) -> float:
+    """The worst peak |q2| over the evaluation angles, minus 1 if any episode misses the task-1 goals.
+
+    A diverged or singular episode scores 0 (then -1); so a policy that keeps task 1 always
+    ranks above one that does not.
+    """
+    worst = min((r["peak_q2_rad"] if r["status"] == "ok" else 0.0) for r in results)
+    return worst if all(meets_task1_goals(r) for r in results) else worst - 1.0
+
+
+# ---------------------------------------------------------------------- saving
+def policy_bytes(model: Any) -> bytes:
+    """``model`` saved as an SB3 zip without optimiser state (what inference needs; a third of the size)."""
+    swapped = []
+    for owner in (model.actor, model.critic):
+        opt = owner.optimizer
+        swapped.append((owner, opt))
+        owner.optimizer = type(opt)(owner.parameters(), **opt.defaults)  # fresh: empty state
+    try:
+        buf = io.BytesIO()
+        model.save(buf)
+        return buf.getvalue()
+    finally:
+        for owner, opt in swapped:
+            owner.optimizer = opt
+
+
+def write_csv(path: Path, columns: Sequence[str], rows: list[dict[str, Any]]) -> None:
+    """Write ``rows`` as CSV atomically."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+    atomic_write_text(path, buf.getvalue())
+
+
+def read_curve(path: str | Path) -> list[dict[str, float]]:
+    """Read a ``reward_curve.csv`` back (numbers as floats)."""
+    with open(path, newline="") as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+# ---------------------------------------------------------------------- training
+@dataclass
+class TrainResult:
+    """What :func:`train` did."""
+
+    out_dir: Path
+    timesteps: int
+    episodes: int
+    wall_s: float
+    interrupted: bool
+    best_score: float
+    metadata: dict[str, Any]
+
+
+class _Monitor:
+    """Training bookkeeping shared by the SB3 callback, the checkpoint and the metadata."""
+
+    def __init__(self, state: dict[str, Any] | None = None) -> None:
+        s = state or {}
+        self.episodes: int = s.get("episodes", 0)
+        self.returns: list[float] = s.get("returns", [])
+        self.peaks: list[float] = s.get("peaks", [])
+        self.curve: list[dict[str, Any]] = s.get("curve", [])
+        self.evals: list[dict[str, Any]] = s.get("evals", [])
+        self.best_score: float = s.get("best_score", -math.inf)
+        self.best: dict[str, Any] | None = s.get("best")
+        self.wall_before: float = s.get("wall_s", 0.0)
+        self.sessions: list[dict[str, Any]] = s.get("sessions", [])
+        self.last_eval: int = s.get("last_eval", 0)
+        self.last_checkpoint: int = s.get("last_checkpoint", 0)
+        self.t0 = time.perf_counter()
+
+    def wall(self) -> float:
+        return self.wall_before + time.perf_counter() - self.t0
+
+    def state(self, timesteps: int) -> dict[str, Any]:
+        return {"timesteps": timesteps, "episodes": self.episodes, "returns": self.returns, "peaks": self.peaks,
+                "curve": self.curve, "evals": self.evals, "best_score": self.best_score, "best": self.best,
+                "wall_s": self.wall(), "sessions": self.sessions, "last_eval": self.last_eval,
+                "last_checkpoint": self.last_checkpoint}
+
+
+def _checkpoint(model: Any, run_dir: Path, mon: _Monitor, config: SACConfig) -> None:
+    """Model with optimiser state, replay buffer and bookkeeping, each written atomically."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    model.save(buf)
+    atomic_write_bytes(run_dir / "last.zip", buf.getvalue())
+    tmp = run_dir / ".last_replay_buffer.pkl.tmp"
+    model.save_replay_buffer(tmp)
+    os.replace(tmp, run_dir / "last_replay_buffer.pkl")
+    mon.last_checkpoint = model.num_timesteps
+    atomic_write_json(run_dir / "last_state.json", {"config": config.to_dict(), **mon.state(model.num_timesteps)})
+
+
+def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: SwingUpEnv, interrupted: bool,
+              policy_file: str | None) -> dict[str, Any]:
+    n_updates = int(getattr(model, "_n_updates", 0))
+    return {
+        "algorithm": "SAC (stable-baselines3)",
+        "reward": config.reward,
+        "reward_description": ("exp(-5|q2-1|) (paper section 4)" if config.reward == "paper" else
+                               f"exp(-5|q2-1|) + {config.energy_weight:g} x rise of the swing's equivalent "
+                               f"amplitude per agent step - {config.task1_weight:g} x normalised task-1 error"),
+        "steps": int(model.num_timesteps),
+        "episodes": mon.episodes,
+        "gradient_steps": n_updates,
+        "wall_s": mon.wall(),
+        "interrupted": interrupted,
+        "finished": datetime.now(UTC).isoformat(timespec="seconds"),
+        "sessions": mon.sessions,
+        "policy": {"file": policy_file, "selected_by": "best evaluation score (worst peak |q2| over eval_q2_0, "
+                   "minus 1 if task 1 missed its goals)",
+                   "best": mon.best},
+        "last_eval": mon.evals[-len(config.eval_q2_0):] if mon.evals else [],
+        "machine": machine_info(),
+        "packages": package_versions(),
+        "config": config.to_dict(),
+        "env": env.config(),
+    }
+
+
+def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | Path = DEFAULT_RUN_DIR,
+          resume: bool = False, progress: bool = True, log: Callable[[str], None] = print,
+          on_step: Callable[[int], None] | None = None) -> TrainResult:
+    """Train SAC on ``workbench/SwingUp-v0`` (see the module docstring for what is written where).
+
+    With ``resume``, training continues from ``run_dir``'s last checkpoint with its configuration,
+    except that ``config.total_timesteps`` may raise the total and ``config.max_wall_s``, if set,
+    replaces the wall-time limit.  Ctrl-C or SIGTERM save a checkpoint and
+    the outputs, then return with ``interrupted = True``.  ``on_step(timesteps)`` is called
+    after every agent step (monitoring; raising ``KeyboardInterrupt`` there interrupts).
+    """
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    out_dir, run_dir = Path(out_dir), Path(run_dir)
+    state: dict[str, Any] | None = None
+    if resume:
+        state_path = run_dir / "last_state.json"
+        if not (state_path.is_file() and (run_dir / "last.zip").is_file()):
+            raise FileNotFoundError(f"no checkpoint to resume in {str(run_dir)!r} (expected last.zip, "
+                                    "last_state.json)")
+        state = json.loads(state_path.read_text())
+        saved = SACConfig.from_dict(state["config"])
+        saved.total_timesteps = max(saved.total_timesteps, config.total_timesteps)
+        if config.max_wall_s is not None:
+            saved.max_wall_s = config.max_wall_s
+        config = saved
+    torch.set_num_threads(config.threads)
+    env = config.make_env(randomise=True)
+    eval_env = config.make_env(randomise=False)
+    if state is not None:
+        model = SAC.load(run_dir / "last.zip", env=env, device="cpu")
+        if (run_dir / "last_replay_buffer.pkl").is_file():
+            model.load_replay_buffer(run_dir / "last_replay_buffer.pkl")
+        log(f"resuming at step {model.num_timesteps} ({state['episodes']} episodes) from {run_dir}")
+    else:
+        model = SAC("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+                    learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+                    gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+                    ent_coef=config.ent_coef, policy_kwargs={"net_arch": list(config.net_arch)},
+                    seed=config.seed, device="cpu", verbose=0)
+    mon = _Monitor(state)
+    mon.sessions.append({"started": datetime.now(UTC).isoformat(timespec="seconds"),
+                         "from_step": int(model.num_timesteps)})
+    out_dir.mkdir(parents=True, exist_ok=True)
+    policy_path = out_dir / "policy.zip"
+
+    def run_eval(timesteps: int) -> None:
+        results = evaluate(model, eval_env, config.eval_q2_0)
+        wall = mon.wall()
+        for r in results:
+            mon.evals.append({"timesteps": timesteps, "episodes": mon.episodes, "wall_s": wall, **r})
+        score = eval_score(results)
+        mon.last_eval = timesteps
+        write_csv(out_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
+        peaks = ", ".join(f"{r['q2_0']:+.2f}: {r['peak_q2_rad']:.3f}" for r in results)
+        if score > mon.best_score:
+            mon.best_score = score
+            mon.best = {"timesteps": timesteps, "episodes": mon.episodes, "score": score, "eval": results}
+            atomic_write_bytes(policy_path, policy_bytes(model))
+            peaks += " (best so far, saved)"
+        bar.write(f"eval at step {timesteps}, episode {mon.episodes}: peak |q2| from {peaks}")
+
+    class Callback(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.ret = 0.0
+
+        def _on_step(self) -> bool:
+            self.ret += float(self.locals["rewards"][0])
+            bar.update(1)
+            if self.locals["dones"][0]:
+                info = self.locals["infos"][0]
+                mon.episodes += 1
+                mon.returns.append(self.ret)
+                mon.peaks.append(float(info.get("peak_q2", math.nan)))
+                window = mon.returns[-config.curve_window:]
+                mon.curve.append({"timesteps": self.num_timesteps, "episodes": mon.episodes, "wall_s": mon.wall(),
+                                  "mean_episode_reward": float(np.mean(window))})
+                write_csv(out_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
+                bar.set_postfix(episodes=mon.episodes, reward=f"{np.mean(window):.2f}",
+                                peak=f"{mon.peaks[-1]:.3f}", refresh=False)
+                self.ret = 0.0
+            if self.num_timesteps - mon.last_eval >= config.eval_every:
+                run_eval(self.num_timesteps)
+            if self.num_timesteps - mon.last_checkpoint >= config.checkpoint_every:
+                _checkpoint(model, run_dir, mon, config)
+            if on_step is not None:
+                on_step(self.num_timesteps)
+            if config.max_wall_s is not None and mon.wall() >= config.max_wall_s:
+                stopped[0] = "max_wall_s"
+                return False  # stops learning; the final evaluation and outputs follow
+            return True
+
+    def on_sigterm(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, on_sigterm)
+    bar = tqdm(total=config.total_timesteps, initial=int(model.num_timesteps), unit="step", disable=not progress,
+               mininterval=5.0, dynamic_ncols=True, desc=f"SAC ({config.reward})")
+    interrupted = False
+    stopped = ["total_timesteps"]
+    try:
+        remaining = config.total_timesteps - int(model.num_timesteps)
+        if remaining > 0:
+            model.learn(remaining, callback=Callback(), reset_num_timesteps=False)
+        if mon.last_eval < model.num_timesteps:
+            run_eval(int(model.num_timesteps))
+    except KeyboardInterrupt:
+        interrupted = True
+        stopped[0] = "interrupted"
+        bar.write(f"interrupted at step {model.num_timesteps}: saving a checkpoint in {run_dir}")
+    finally:
+        bar.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    mon.sessions[-1].update({"to_step": int(model.num_timesteps), "wall_s": mon.wall() - mon.wall_before})
+    _checkpoint(model, run_dir, mon, config)
+    if not policy_path.is_file():  # no evaluation yet: keep what there is
+        atomic_write_bytes(policy_path, policy_bytes(model))
+    write_csv(out_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
+    meta = _metadata(model, mon, config, env, interrupted, policy_path.name)
+    meta["stopped_by"] = stopped[0]
+    atomic_write_json(out_dir / "metadata.json", meta)
+    return TrainResult(out_dir, int(model.num_timesteps), mon.episodes, mon.wall(), interrupted, mon.best_score, meta)
+
+
+__all__ = ["SACConfig", "TrainResult", "train", "evaluate", "rollout", "eval_score", "meets_task1_goals",
+           "policy_bytes", "read_curve", "machine_info", "package_versions", "DEFAULT_POLICY", "DEFAULT_OUT",
+           "DEFAULT_RUN_DIR", "CURVE_COLUMNS", "EVAL_COLUMNS"]

@@ -1,0 +1,74 @@
+"""``workbench optimize``: (re)compute the cached trajectory-optimisation solutions (``trajopt``).
+
+Without ``--q2-0``/``--limits`` it computes the shipped default set: ``q2_0`` in 0.1, 0, -0.05
+rad times the ``paper`` and ``hardware`` limit profiles.  A solution already in the cache (same
+plant, scenario, limits and settings) is kept unless ``--force`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from workbench.cli.common import add_scenario_args, scenario_from_args
+
+DEFAULT_Q2_0 = (0.1, 0.0, -0.05)
+DEFAULT_LIMITS = ("paper", "hardware")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("optimize", help="compute the trajopt reference's cached optimal trajectories",
+                       description="Solve the swing-up optimal-control problem (CasADi + IPOPT, multiple "
+                       "shooting) for each scenario and cache the solution under models/trajopt/, where "
+                       "`--reference trajopt` finds it.  Default: q2_0 = 0.1, 0, -0.05 rad, both limit "
+                       "profiles.")
+    add_scenario_args(p, multi_q2=True)
+    p.add_argument("--force", action="store_true", help="re-solve even where a cached solution exists")
+    p.add_argument("--cache-dir", type=Path, metavar="DIR",
+                   help="where solutions are written (default models/trajopt, or $WORKBENCH_TRAJOPT_DIR)")
+    p.add_argument("--verbose", action="store_true", help="show IPOPT's iteration log")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from workbench.errors import UsageError
+
+    try:
+        from baselines.trajopt.ocp import OCPSettings, Solution, SwingUpOCP, cache_path
+    except ImportError as exc:  # pragma: no cover - baselines is part of this package
+        raise UsageError(f"the trajopt baseline cannot be imported: {exc}") from None
+
+    q2_list = args.q2_0 if args.q2_0 else (list(DEFAULT_Q2_0) if args.config is None else [None])
+    base = scenario_from_args(args)
+    limits_list = [args.limits] if args.limits else ([base.limits] if args.config else list(DEFAULT_LIMITS))
+    if base.mode != "passive":
+        raise UsageError(f"--mode {base.mode}: trajopt plans for the passive swing axis only (mode passive)")
+    settings = OCPSettings()
+    jobs = [base.replace(**({"q2_0": q2} if q2 is not None else {}), limits=lim)
+            for q2 in q2_list for lim in limits_list]
+    failures = 0
+    for i, sc in enumerate(jobs, 1):
+        path = cache_path(sc, settings, args.cache_dir)
+        head = (f"[{i}/{len(jobs)}] q2_0 = {sc.q2_0:+.3f} rad, limits {sc.limits}, {sc.duration_s:g} s, "
+                f"refs [{sc.ref_min:g}, {sc.ref_max:g}] rad, rate {sc.rate_limit:g} rad/s")
+        if path.is_file() and not args.force:
+            sol = Solution.load(path)
+            print(f"{head}: cached ({path.name}): {sol.meta['status']}, predicted peak "
+                  f"{sol.predicted_peak:.4f} rad (--force to re-solve)")
+            continue
+        print(f"{head}: solving ...", flush=True)
+        try:
+            ocp = SwingUpOCP(sc, settings)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        sol = ocp.solve_best(verbose=args.verbose, log=lambda s: print(s, flush=True))
+        m = sol.meta
+        if not m["success"]:
+            failures += 1
+            sys.stderr.write(f"workbench optimize: {head}: IPOPT returned {m['status']}; not cached\n")
+            continue
+        sol.save(path)
+        print(f"  kept sign {m['sign']:+.0f}: {m['status']}, {m['iterations']} iterations, {m['solve_s']:.1f} s; "
+              f"predicted peak |q2| {sol.predicted_peak:.4f} rad -> {path}", flush=True)
+    return 1 if failures else 0

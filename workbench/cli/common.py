@@ -1,0 +1,82 @@
+"""Arguments and helpers shared by the subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from workbench.scenario import LIMIT_PROFILES, MODES, Scenario
+
+
+def finite_float(lo: float, hi: float, unit: str, allow_inf: bool = False):
+    """argparse type: a float in ``[lo, hi]``; the error names the value and the range."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number (allowed: {lo} to {hi} {unit})") from None
+        if allow_inf and value == math.inf:
+            return value
+        if not math.isfinite(value) or not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [{lo}, {hi}] {unit}")
+        return value
+
+    return parse
+
+
+def add_scenario_args(p: argparse.ArgumentParser, multi_q2: bool = False) -> None:
+    """``--q2-0 --duration --mode --limits --config --rate-limit --seed``."""
+    p.add_argument("--config", type=Path, metavar="FILE.toml",
+                   help="scenario file (TOML); command-line options override its values")
+    q2_help = "initial swing angle q2(0) [rad], in [-1.5, 1.5]"
+    if multi_q2:
+        p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), action="append", dest="q2_0",
+                       metavar="RAD", help=q2_help + " (repeatable)")
+    else:
+        p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), dest="q2_0", metavar="RAD",
+                       help=q2_help + " (default 0.1)")
+    p.add_argument("--duration", type=finite_float(0.001, 600, "s"), metavar="S",
+                   help="episode length [s] (default 15)")
+    p.add_argument("--mode", choices=MODES, help="swing axis: passive (tau[q2] = 0, default) or paper")
+    p.add_argument("--limits", choices=LIMIT_PROFILES,
+                   help="paper: torque saturation, speeds reported (default); hardware: speeds enforced too")
+    p.add_argument("--rate-limit", type=finite_float(1e-6, 1e6, "rad/s", allow_inf=True), metavar="RAD_S",
+                   help="reference rate limit [rad/s] (default 1.2)")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+
+
+def scenario_from_args(args: argparse.Namespace, q2_0: float | None = None) -> Scenario:
+    """The scenario: defaults, then ``--config``, then explicit options."""
+    base = Scenario.from_toml(args.config) if getattr(args, "config", None) else Scenario()
+    changes: dict[str, Any] = {}
+    q2 = q2_0 if q2_0 is not None else (args.q2_0 if not isinstance(args.q2_0, list) else None)
+    if q2 is not None:
+        changes["q2_0"] = q2
+    for arg, key in (("duration", "duration_s"), ("mode", "mode"), ("limits", "limits"),
+                     ("rate_limit", "rate_limit"), ("seed", "seed")):
+        value = getattr(args, arg, None)
+        if value is not None:
+            changes[key] = value
+    return base.replace(**changes) if changes else base
+
+
+def parse_options(items: list[str] | None) -> dict[str, Any]:
+    """``KEY=VALUE`` reference options; values parsed as numbers where they are numbers."""
+    from workbench.errors import UsageError
+
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--ref-opt {item!r}: expected KEY=VALUE")
+        try:
+            out[key] = int(value)
+        except ValueError:
+            try:
+                out[key] = float(value)
+            except ValueError:
+                out[key] = value
+    return out

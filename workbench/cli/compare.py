@@ -1,0 +1,106 @@
+"""``workbench compare``: references x initial angles -> report.pdf, metrics.json/.csv, traces."""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from workbench.cli.common import add_scenario_args, scenario_from_args
+
+if TYPE_CHECKING:
+    from workbench.compare import CompareResult
+
+
+def positive_jobs(text: str) -> int:
+    """argparse type of ``--jobs``: an integer from 1 to 64."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: 1 to 64 processes)") from None
+    if not 1 <= value <= 64:
+        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [1, 64] processes")
+    return value
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from workbench.compare import DEFAULT_Q2_0, DEFAULT_REFERENCES, default_jobs
+
+    p = sub.add_parser(
+        "compare", help="run references x initial angles and write the PDF report (the main job)",
+        description="Run every reference on every initial angle (each episode in its own process), "
+        "then write report.pdf, metrics.json, metrics.csv and the traces under --out. A reference that "
+        "fails or diverges is marked in the report and the others complete; outputs are written "
+        f"atomically. Defaults: references {', '.join(DEFAULT_REFERENCES)}; q2(0) = "
+        f"{', '.join(f'{q:g}' for q in DEFAULT_Q2_0)} rad; 15 s; passive swing axis; paper limits.")
+    p.add_argument("--reference", action="append", metavar="NAME",
+                   help="a registered name, module:Class or path/to/file.py:Class (repeatable; "
+                   f"default {' '.join(DEFAULT_REFERENCES)})")
+    add_scenario_args(p, multi_q2=True)
+    p.add_argument("--out", type=Path, default=Path("reports"), metavar="DIR",
+                   help="output folder (default reports/)")
+    p.add_argument("--json", type=Path, metavar="FILE", help="also write the metrics list here (atomically)")
+    p.add_argument("--no-render", action="store_true", help="skip the MuJoCo filmstrip (and videos)")
+    p.add_argument("--video", action="store_true", help="also write an MP4 per episode under DIR/videos/")
+    p.add_argument("--jobs", type=positive_jobs, default=None, metavar="N",
+                   help=f"episodes run at once, each in its own process (default {default_jobs()}, the usable CPUs)")
+    p.set_defaults(func=run)
+
+
+def _config_sets_q2(path: Path | None) -> bool:
+    if path is None:
+        return False
+    data = tomllib.loads(path.read_text())  # already validated by Scenario.from_toml
+    table = data["scenario"] if isinstance(data.get("scenario"), dict) else data
+    return "q2_0" in table
+
+
+def run(args: argparse.Namespace) -> int:
+    from workbench.compare import DEFAULT_Q2_0, DEFAULT_REFERENCES, CompareConfig, compare, default_jobs
+
+    base = scenario_from_args(args)  # validates --config and the options (ScenarioError: exit 2)
+    if args.q2_0:
+        q2s = tuple(args.q2_0)
+    elif _config_sets_q2(args.config):
+        q2s = (base.q2_0,)
+    else:
+        q2s = DEFAULT_Q2_0
+    config = CompareConfig(references=tuple(args.reference or DEFAULT_REFERENCES), q2_0=q2s, base=base,
+                           jobs=args.jobs or default_jobs(), render=not args.no_render,
+                           video=args.video and not args.no_render)
+    result = compare(config, args.out, args.json)
+    _summary(result, args.out)
+    return 0 if result.ok else 1
+
+
+def _summary(result: CompareResult, out: Path) -> None:
+    """The comparison on the terminal: one line per episode, the reasons, where the outputs went."""
+    from workbench.report import fmt
+
+    print(f"{'reference':<16} {'q2(0)':>6} {'status':<9} {'peak|q2|':>9} {'t(0.32)':>8} {'gap':>6} "
+          f"{'y_e max':>8} {'impulse':>8}")
+    for e in result.episodes:
+        m = e.metrics
+        print(f"{e.reference.name:<16} {e.scenario.q2_0:>6g} {e.status:<9} {fmt(m.get('peak_q2_rad')):>9} "
+              f"{fmt(m['time_to_reach']['t_s']):>8} {fmt(m.get('optimality_gap')):>6} "
+              f"{fmt(m['task1']['y_e_max_mm']):>8} {fmt(m['thrust']['impulse_Ns']):>8}")
+    reasons = {}
+    for e in result.episodes:
+        if e.status != "ok":
+            reasons.setdefault(f"{e.reference.name}: {e.status}: {e.metrics.get('reason', '')}", None)
+    for r in reasons:
+        print(f"  not ok: {r}")
+    rend = result.render
+    errors = sorted({e.render_error for e in result.episodes if e.render_error})
+    if not rend.requested:
+        frames = "skipped"
+    elif rend.unavailable:
+        frames = f"not rendered ({rend.unavailable})"
+    else:
+        frames = f"MUJOCO_GL={rend.backend}" if rend.backend else "none (no trace to show)"
+    if errors:
+        frames += f"; render errors: {'; '.join(errors)}"
+    print(f"wrote {out / 'report.pdf'}, metrics.json, metrics.csv, traces/"
+          f"{', videos/' if result.config.video else ''} (episodes {result.wall_s:.1f} s wall, "
+          f"report {result.report_s:.1f} s; frames: {frames})")

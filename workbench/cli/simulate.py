@@ -1,0 +1,56 @@
+"""``workbench simulate``: one closed-loop episode of one reference; metrics to the terminal and JSON."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from workbench.cli.common import add_scenario_args, parse_options, scenario_from_args
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="run one reference on one scenario",
+                       description="Run one closed-loop episode (reference -> hierarchical controller -> "
+                       "MuJoCo at 1 kHz) and report its metrics.")
+    p.add_argument("--reference", default="hold", metavar="NAME",
+                   help="a registered name (see --list), module:Class or path/to/file.py:Class (default hold)")
+    p.add_argument("--ref-opt", action="append", metavar="KEY=VALUE",
+                   help="option passed to the reference's constructor (repeatable), e.g. frequency_hz=0.4")
+    add_scenario_args(p)
+    p.add_argument("--json", type=Path, metavar="FILE", help="write the metrics JSON here (atomically)")
+    p.add_argument("--trace", type=Path, metavar="FILE.npz", help="write the full trace here (atomically)")
+    p.add_argument("--list", action="store_true", help="list the registered references and exit")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from workbench import references as refmod
+    from workbench.analysis.metrics import episode_metrics
+    from workbench.io import atomic_write_json, dumps
+    from workbench.sim.runner import Episode
+
+    if args.list:
+        print("\n".join(refmod.available()))
+        return 0
+    scenario = scenario_from_args(args)
+    ref = refmod.make(args.reference, **parse_options(args.ref_opt))
+    name = refmod.reference_name(args.reference)
+    episode = Episode(scenario)
+    trace = episode.run(ref, name)
+    metrics = episode_metrics(trace, scenario, name, episode.plant.dt)
+    t1, lim = metrics["task1"], metrics["limits"]
+    print(f"{name}: status {metrics['status']}{' (' + metrics['reason'] + ')' if metrics['reason'] else ''}")
+    print(f"  peak |q2| {metrics['peak_q2_rad']:.3f} rad, q2(end) {metrics['q2_at_end_rad']:.3f} rad, "
+          f"energy gain {metrics['energy_gain_J']:.2f} J")
+    print(f"  task 1: y_e max {t1['y_e_max_mm']:.3g} mm, orientation max {t1['orientation_max_mrad']:.3g} mrad, "
+          f"yaw max {t1['yaw_max_mrad']:.3g} mrad")
+    print(f"  limits: torque {lim['torque_peak_ratio']:.2f}, speed {lim['speed_peak_ratio']:.2f} of Kinova's; "
+          f"saturated {100 * lim['saturated_fraction']:.1f} % of steps")
+    print(f"  {metrics['wall_s']:.2f} s wall, {metrics['real_time_factor']:.1f}x real time")
+    if args.json:
+        atomic_write_json(args.json, metrics)
+    if args.trace:
+        trace.save(args.trace)
+    if not args.json:
+        print(dumps(metrics), end="")
+    return 0 if metrics["status"] == "ok" else 1

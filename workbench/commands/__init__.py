@@ -1,1 +1,0 @@
-"""Subcommands of the ``workbench`` CLI, one module each."""

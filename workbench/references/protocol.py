@@ -1,0 +1,85 @@
+"""The ``Reference`` protocol: what a swing-up reference implements, and how its output is read.
+
+A reference is any object with
+
+* ``reset(self, scenario) -> None`` — called once before an episode;
+* ``__call__(self, t, q, qdot)`` — ``t`` in seconds, ``q`` and ``qdot`` the 10 generalised
+  coordinates in the paper's order ``q1..q10`` (numpy arrays, read-only copies); it returns
+  ``(q5_ref, q7_ref)`` in radians, or, for feedforward, either a mapping
+  ``{"q": (q5, q7), "qd": (qd5, qd7), "qdd": (qdd5, qdd7)}`` (``qd``/``qdd`` optional) or a
+  tuple of three pairs ``((q5, q7), (qd5, qd7), (qdd5, qdd7))``;
+* optionally ``rate_hz``: the reference is called at that rate and held in between
+  (zero-order hold); default: every 1 kHz control step.
+
+The workbench, not the reference, shapes what it returns (:mod:`workbench.references.shaping`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from workbench.errors import ReferenceProtocolError
+from workbench.scenario import Scenario
+
+
+@runtime_checkable
+class Reference(Protocol):
+    """What a swing-up reference implements (see the module docstring)."""
+
+    def reset(self, scenario: Scenario) -> None: ...
+
+    def __call__(self, t: float, q: np.ndarray, qdot: np.ndarray) -> Any: ...
+
+
+@dataclass(frozen=True)
+class ElbowSample:
+    """One reference sample: positions, and feedforward where the reference gave it."""
+
+    q: np.ndarray  # (2,) q5, q7
+    qd: np.ndarray | None = None
+    qdd: np.ndarray | None = None
+
+
+def _pair(value: Any, what: str, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ReferenceProtocolError(f"reference {name} returned {what} {value!r}: expected two numbers") from None
+    if arr.shape != (2,):
+        raise ReferenceProtocolError(
+            f"reference {name} returned {what} of shape {np.shape(value)}: expected two numbers (q5, q7)")
+    if not np.all(np.isfinite(arr)):
+        raise ReferenceProtocolError(f"reference {name} returned non-finite {what} {arr.tolist()}")
+    return arr
+
+
+def normalise(value: Any, name: str = "") -> ElbowSample:
+    """Turn whatever a reference returned into an :class:`ElbowSample` (or refuse clearly)."""
+    if isinstance(value, Mapping):
+        if "q" not in value:
+            raise ReferenceProtocolError(f"reference {name} returned a mapping without 'q'")
+        qd = _pair(value["qd"], "qd", name) if value.get("qd") is not None else None
+        qdd = _pair(value["qdd"], "qdd", name) if value.get("qdd") is not None else None
+        return ElbowSample(_pair(value["q"], "q", name), qd, qdd)
+    if isinstance(value, (tuple, list)) and len(value) == 3 and all(np.ndim(v) == 1 for v in value):
+        return ElbowSample(_pair(value[0], "q", name), _pair(value[1], "qd", name),
+                           _pair(value[2], "qdd", name))
+    return ElbowSample(_pair(value, "(q5_ref, q7_ref)", name))
+
+
+
+def check_protocol(obj: Any, name: str) -> None:
+    """Refuse an object that does not satisfy :class:`Reference`, naming what is missing."""
+    for attr in ("reset", "__call__"):
+        member = getattr(type(obj), attr, None)
+        if member is None or (attr == "__call__" and not callable(obj)):
+            raise ReferenceProtocolError(f"reference {name} has no {attr}(): a reference needs "
+                                         "reset(scenario) and __call__(t, q, qdot)")
+    rate = getattr(obj, "rate_hz", None)
+    if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0 < rate <= 1000):
+        raise ReferenceProtocolError(f"reference {name} has rate_hz = {rate!r}: allowed range is (0, 1000] Hz")
+

@@ -1,0 +1,355 @@
+"""The Gymnasium environment ``workbench/SwingUp-v0`` (paper section 4) on the shared plant and controller.
+
+* observation: ``[q, qdot]`` (20 values, the paper's ``q1..q10`` and their rates), float32, in
+  ``|q| <= 2 pi``, ``|qdot| <= 100`` rad/s (the divergence speed; clipped there);
+* action: ``[q5_ref, q7_ref]`` in ``[-1, 1]`` rad, passed through the workbench's
+  :class:`~workbench.references.shaping.ReferenceLimiter` (scenario bounds and rate limit) exactly as
+  :meth:`workbench.sim.runner.Episode.run` does for any reference;
+* the controller runs at 1 kHz underneath (:class:`~workbench.sim.closed_loop.ClosedLoop` with the
+  controller of :func:`~workbench.control.factory.make_controller`); the agent acts at
+  ``agent_rate_hz`` (default 10 Hz) and its action is held in between (zero-order hold);
+* reward ``paper`` (default): ``exp(-5 |q2 - 1|)`` of the state at the end of the agent step;
+  ``energy``: that term plus ``energy_weight`` times the rise, over the agent step, of the
+  swing's *equivalent amplitude* ``A = arccos(cos(q2 - q2_eq) - q2dot^2 / (2 w^2))`` (the
+  amplitude of a pendulum of the swing's small-oscillation frequency ``w`` with the same
+  ``q2, q2dot``), minus ``task1_weight`` times the agent step's worst task-1 error relative to
+  its goal (``max(y_e / 0.5 mm, orientation / 2 mrad, yaw / 2 mrad)``, capped at 20).  Summed
+  over an episode the rise telescopes to ``A(end) - A(0)``, so it pays for pumping the swing
+  up, not for leaning; the task-1 term keeps the commands smooth enough for the platform's
+  and the wrist's limited torques (chattering commands saturate them and task 1 is lost);
+* episodes of ``scenario.duration_s`` (15 s) from rest with task 1 satisfied at ``q2_0``
+  (:func:`~workbench.plant.equilibrium.consistent_configuration`, as ``Episode.initial_state``);
+  the scenario's ``q2_0`` (the paper trains from 0.1), a range sampled per episode, or
+  ``reset(options={"q2_0": x})``;
+* a singular hierarchy (``cond(J_bar)`` past the limit) or a diverged state terminates the
+  episode (``info["status"]`` says which), the time limit truncates it;
+* optional domain randomisation (:class:`Randomisation`): body masses and inertias, cable
+  length, Gaussian sensor noise on the observation.
+
+Why 10 Hz by default: the swing's period is about 2.5 s, so 10 Hz gives ~25 decisions per
+period, ample to pump in phase; the reference rate limit (1.2 rad/s) lets a held command move
+at most 0.12 rad in 100 ms, so a faster agent gains little authority; and 150 decisions per
+15 s episode keep both the credit-assignment horizon (``gamma = 0.99`` looks ~10 s ahead) and
+the gradient-step budget of one update per decision affordable.
+
+Registered on import as ``workbench/SwingUp-v0``: ``gymnasium.make("workbench/SwingUp-v0",
+reward="energy")`` after ``import workbench.sim.env``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from workbench.control.factory import make_controller
+from workbench.control.types import SingularJacobian
+from workbench.plant.equilibrium import consistent_configuration, hanging_equilibrium
+from workbench.plant.model import NV, Q2, Q5, Q7, Plant, PlatformLimits
+from workbench.references.protocol import ElbowSample
+from workbench.references.shaping import ReferenceLimiter
+from workbench.scenario import Scenario
+from workbench.sim.closed_loop import DIVERGENCE_SPEED, ClosedLoop
+
+ENV_ID = "workbench/SwingUp-v0"
+REWARDS = ("paper", "energy")
+DEFAULT_AGENT_RATE_HZ = 10.0
+DEFAULT_ENERGY_WEIGHT = 10.0
+DEFAULT_TASK1_WEIGHT = 0.05
+#: task-1 error goals (y_e [mm], orientation [mrad], yaw [mrad]) that normalise the task-1 penalty
+TASK1_GOALS = (0.5, 2.0, 2.0)
+TASK1_PENALTY_CAP = 20.0
+#: observation bound on |q| [rad] (|qdot| is bounded by the divergence speed); observations are clipped to it
+OBS_Q_BOUND = 2.0 * math.pi
+OBS_HIGH = np.concatenate([np.full(NV, OBS_Q_BOUND), np.full(NV, DIVERGENCE_SPEED)]).astype(np.float32)
+
+
+def observation(q: np.ndarray, qdot: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+    """The observation of ``(q, qdot)``: float32 ``[q, qdot]`` (plus ``noise``), clipped to the bounds.
+
+    The SAC reference builds its input with this same function, so a policy sees in an
+    episode exactly what it saw in the environment.
+    """
+    obs = np.concatenate([np.asarray(q, dtype=float).reshape(NV), np.asarray(qdot, dtype=float).reshape(NV)])
+    if noise is not None:
+        obs = obs + noise
+    return np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)
+
+
+def paper_reward(q2: float) -> float:
+    """``exp(-5 |q2 - 1|)`` (paper section 4): favours ``q2`` close to 1 rad."""
+    return math.exp(-5.0 * abs(q2 - 1.0))
+
+
+def equivalent_amplitude(theta: float, theta_dot: float, omega: float) -> float:
+    """Amplitude of a pendulum of small-oscillation frequency ``omega`` passing ``theta`` at ``theta_dot``.
+
+    From its energy per ``m g l``: ``1 - cos A = 1 - cos theta + theta_dot^2 / (2 omega^2)``;
+    capped at pi (a swing over the top).
+    """
+    c = math.cos(theta) - theta_dot * theta_dot / (2.0 * omega * omega)
+    return math.acos(min(1.0, max(-1.0, c)))
+
+
+def swing_omega(plant: Plant, task1: Any, q_eq: np.ndarray, h: float = 1e-5) -> float:
+    """Small-oscillation frequency of the swing: ``sqrt((dg2/dq2) / M22)`` along task-consistent states.
+
+    Agrees with the closed loop's linearised swing mode (``workbench.analysis.linearise``).
+    """
+    q2 = float(q_eq[Q2])
+
+    def g2(x: float) -> float:
+        return float(plant.gravity(consistent_configuration(plant, task1, x))[Q2])
+
+    k = (g2(q2 + h) - g2(q2 - h)) / (2.0 * h)
+    m22 = float(plant.mass_matrix_at(q_eq)[Q2, Q2])
+    return math.sqrt(max(k, 1e-9) / m22)
+
+
+@dataclass(frozen=True)
+class Randomisation:
+    """Domain randomisation, drawn per episode from the environment's seeded generator.
+
+    ``mass``: each body's mass and inertia scaled by ``U(1 - mass, 1 + mass)``; ``cable``: the
+    cable length (platform offset, cable centre of mass and inertia) scaled by
+    ``U(1 - cable, 1 + cable)``; ``noise_q`` [rad], ``noise_qdot`` [rad/s]: standard deviations
+    of Gaussian noise added to the observation (the reward uses the true state).
+    """
+
+    mass: float = 0.0
+    cable: float = 0.0
+    noise_q: float = 0.0
+    noise_qdot: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "cable"):
+            v = getattr(self, name)
+            if not 0.0 <= v < 0.5:
+                raise ValueError(f"randomisation {name} = {v!r}: allowed range is [0, 0.5)")
+        for name in ("noise_q", "noise_qdot"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"randomisation {name} = {v!r}: allowed range is [0, 1]")
+
+    @property
+    def dynamics(self) -> bool:
+        return self.mass > 0.0 or self.cable > 0.0
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+class SwingUpEnv(gym.Env):
+    """Swing-up of the suspended aerial manipulator by the elbow references (see the module docstring).
+
+    Parameters
+    ----------
+    scenario: initial angle, horizon, swing-axis mode, reference bounds and rate limit.
+    reward: ``paper`` or ``energy``.
+    agent_rate_hz: how often the agent acts (the controller always runs at 1 kHz).
+    q2_0_range: if given, each episode's ``q2_0`` is drawn uniformly from it.
+    energy_weight: weight of the equivalent-amplitude rise in the ``energy`` reward [1/rad].
+    task1_weight: weight of the normalised task-1 error in the ``energy`` reward.
+    randomisation: optional :class:`Randomisation`.
+    impl: passed to :func:`~workbench.control.factory.make_controller` (e.g. ``"clear"`` for the
+        oracle implementation); ``None``: the factory's default.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario: Scenario | None = None, reward: str = "paper",
+                 agent_rate_hz: float = DEFAULT_AGENT_RATE_HZ, q2_0_range: tuple[float, float] | None = None,
+                 energy_weight: float = DEFAULT_ENERGY_WEIGHT, task1_weight: float = DEFAULT_TASK1_WEIGHT,
+                 randomisation: Randomisation | None = None, impl: str | None = None,
+                 render_mode: str | None = None) -> None:
+        super().__init__()
+        if reward not in REWARDS:
+            raise ValueError(f"reward {reward!r}: allowed values are {', '.join(REWARDS)}")
+        if not 0.0 < agent_rate_hz <= 1000.0:
+            raise ValueError(f"agent_rate_hz = {agent_rate_hz!r}: allowed range is (0, 1000] Hz")
+        if q2_0_range is not None:
+            lo, hi = (float(x) for x in q2_0_range)
+            if not -1.5 <= lo <= hi <= 1.5:
+                raise ValueError(f"q2_0_range = {q2_0_range!r}: need -1.5 <= lo <= hi <= 1.5 rad")
+            q2_0_range = (lo, hi)
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r}: this environment does not render")
+        self.scenario = scenario or Scenario()
+        self.reward_name = reward
+        self.agent_rate_hz = float(agent_rate_hz)
+        self.q2_0_range = q2_0_range
+        self.energy_weight = float(energy_weight)
+        self.task1_weight = float(task1_weight)
+        self.randomisation = randomisation or Randomisation()
+        self.render_mode = render_mode
+        self.impl = impl
+
+        sc = self.scenario
+        self.plant = Plant.load(platform_limits=PlatformLimits(sc.platform_force_N, sc.platform_torque_Nm))
+        m = self.plant.model
+        self._nominal = {k: getattr(m, k).copy() for k in ("body_mass", "body_inertia", "body_pos", "body_ipos")}
+        self._cable = m.body("cable").id
+        self._platform = m.body("platform").id
+        self._build_controller()
+        self.dt = self.plant.dt
+        self.hold_steps = max(1, int(round(1.0 / (self.agent_rate_hz * self.dt))))
+        self.n_steps = int(round(sc.duration_s / self.dt))
+
+        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.limiter: ReferenceLimiter | None = None
+        self.k = 0
+        self._obs = np.zeros(2 * NV, dtype=np.float32)
+
+    # ------------------------------------------------------------------ set-up
+    def _build_controller(self) -> None:
+        """Controller, closed loop, hanging equilibrium and swing frequency for the current model."""
+        options = {} if self.impl is None else {"impl": self.impl}
+        self.controller = make_controller(self.plant, mode=self.scenario.mode, **options)
+        self.loop = ClosedLoop(self.plant, self.controller)
+        self.q_eq = hanging_equilibrium(self.plant, self.controller.task1)
+        self.q2_eq = float(self.q_eq[Q2])
+        self.omega = swing_omega(self.plant, self.controller.task1, self.q_eq)
+
+    def _randomise_dynamics(self) -> dict[str, float]:
+        """Rescale masses/inertias and the cable length from the nominal model; rebuild the controller."""
+        import mujoco
+
+        r, m, rng = self.randomisation, self.plant.model, self.np_random
+        for key, value in self._nominal.items():
+            getattr(m, key)[:] = value
+        drawn: dict[str, float] = {}
+        if r.mass > 0.0:
+            scale = rng.uniform(1.0 - r.mass, 1.0 + r.mass, size=m.nbody)
+            scale[0] = 1.0
+            m.body_mass[:] = self._nominal["body_mass"] * scale
+            m.body_inertia[:] = self._nominal["body_inertia"] * scale[:, None]
+            drawn["mass_scale_min"], drawn["mass_scale_max"] = float(scale[1:].min()), float(scale[1:].max())
+        if r.cable > 0.0:
+            s = float(rng.uniform(1.0 - r.cable, 1.0 + r.cable))
+            c, p = self._cable, self._platform
+            m.body_pos[p] = self._nominal["body_pos"][p] * s
+            m.body_ipos[c] = self._nominal["body_ipos"][c] * s
+            inertia = m.body_inertia[c].copy()
+            inertia[:2] *= s * s  # rod about its centre: m L^2 / 12
+            m.body_inertia[c] = inertia
+            drawn["cable_scale"] = s
+        mujoco.mj_setConst(m, self.plant.data)
+        self._build_controller()
+        return drawn
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        """Start at rest with task 1 satisfied; ``options={"q2_0": x}`` overrides the initial angle."""
+        super().reset(seed=seed)
+        drawn = self._randomise_dynamics() if self.randomisation.dynamics else {}
+        if options and options.get("q2_0") is not None:
+            q2_0 = float(options["q2_0"])
+        elif self.q2_0_range is not None:
+            q2_0 = float(self.np_random.uniform(*self.q2_0_range))
+        else:
+            q2_0 = self.scenario.q2_0
+        q0 = consistent_configuration(self.plant, self.controller.task1, q2_0)
+        self.loop.reset(q0)
+        self.limiter = ReferenceLimiter(self.scenario, self.dt, self.plant.data.qpos[[Q5, Q7]])
+        self.k = 0
+        self.status = "ok"
+        self.peak_q2 = abs(q2_0)
+        self.amplitude = self._amplitude(self.plant.data.qpos, self.plant.data.qvel)
+        self._obs = self._observe()
+        info = {"q2_0": q2_0, "status": "ok", "amplitude": self.amplitude, **drawn}
+        return self._obs.copy(), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Hold ``action`` for one agent period of 1 kHz control steps."""
+        if self.limiter is None:
+            raise RuntimeError("call reset() before step()")
+        if self.status != "ok" or self.k >= self.n_steps:
+            raise RuntimeError("the episode has ended; call reset()")
+        a = np.asarray(action, dtype=float).reshape(-1)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action {action!r}: expected two finite numbers (q5_ref, q7_ref)")
+        sample = ElbowSample(a.copy())
+        d, loop = self.plant.data, self.loop
+        e1_max = np.zeros(3)
+        for _ in range(min(self.hold_steps, self.n_steps - self.k)):
+            if loop.diverged():
+                self.status = "diverged"
+                break
+            q2 = float(d.qpos[Q2])
+            if abs(q2) > self.peak_q2:
+                self.peak_q2 = abs(q2)
+            cmd = self.limiter.step(sample)
+            try:
+                out = loop.step(cmd)
+            except SingularJacobian:
+                self.status = "singular"
+                break
+            e1 = out.e1
+            e1_max = np.maximum(e1_max, (abs(e1[0]), math.sqrt(e1[1] ** 2 + e1[2] ** 2 + e1[3] ** 2), abs(e1[4])))
+            self.k += 1
+        terminated = self.status != "ok"
+        if not terminated and loop.diverged():  # the final state of this period
+            self.status, terminated = "diverged", True
+        if terminated:
+            reward = 0.0  # the state is no longer trusted; the lost future reward is the penalty
+        else:
+            self._obs = self._observe()
+            reward = self._reward(1e3 * e1_max)
+        truncated = not terminated and self.k >= self.n_steps
+        info = {"status": self.status, "t": self.k * self.dt, "peak_q2": self.peak_q2, "amplitude": self.amplitude,
+                "y_e_max_mm": float(1e3 * e1_max[0]), "orientation_max_mrad": float(1e3 * e1_max[1]),
+                "yaw_max_mrad": float(1e3 * e1_max[2])}
+        return self._obs.copy(), float(reward), terminated, truncated, info
+
+    # ------------------------------------------------------------------ helpers
+    def _amplitude(self, q: np.ndarray, qdot: np.ndarray) -> float:
+        return equivalent_amplitude(float(q[Q2]) - self.q2_eq, float(qdot[Q2]), self.omega)
+
+    def _observe(self) -> np.ndarray:
+        d = self.plant.data
+        r = self.randomisation
+        noise = None
+        if r.noise_q > 0.0 or r.noise_qdot > 0.0:
+            std = np.concatenate([np.full(NV, r.noise_q), np.full(NV, r.noise_qdot)])
+            noise = std * self.np_random.standard_normal(2 * NV)
+        return observation(d.qpos, d.qvel, noise)
+
+    def _reward(self, e1_max: np.ndarray) -> float:
+        """The reward of the agent step just taken; ``e1_max``: its task-1 error maxima [mm, mrad, mrad]."""
+        d = self.plant.data
+        r = paper_reward(float(d.qpos[Q2]))
+        amplitude = self._amplitude(d.qpos, d.qvel)
+        if self.reward_name == "energy":
+            r += self.energy_weight * (amplitude - self.amplitude)
+            excess = min(float(np.max(e1_max / np.asarray(TASK1_GOALS))), TASK1_PENALTY_CAP)
+            r -= self.task1_weight * excess
+        self.amplitude = amplitude
+        return r
+
+    def config(self) -> dict[str, Any]:
+        """The settings that define this environment (for training metadata)."""
+        return {"id": ENV_ID, "scenario": self.scenario.to_dict(), "reward": self.reward_name,
+                "controller": f"{type(self.controller).__module__}.{type(self.controller).__name__}",
+                "agent_rate_hz": self.agent_rate_hz, "hold_steps": self.hold_steps,
+                "q2_0_range": list(self.q2_0_range) if self.q2_0_range else None,
+                "energy_weight": self.energy_weight, "task1_weight": self.task1_weight,
+                "randomisation": self.randomisation.to_dict(),
+                "swing_omega_rad_s": self.omega, "q2_eq_rad": self.q2_eq}
+
+
+def register() -> None:
+    """Register ``workbench/SwingUp-v0`` with gymnasium (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="workbench.sim.env:SwingUpEnv", disable_env_checker=False)
+
+
+register()
+
+__all__ = ["ENV_ID", "OBS_HIGH", "observation", "REWARDS", "DEFAULT_AGENT_RATE_HZ", "DEFAULT_ENERGY_WEIGHT",
+           "DEFAULT_TASK1_WEIGHT", "TASK1_GOALS", "SwingUpEnv", "Randomisation", "paper_reward",
+           "equivalent_amplitude", "swing_omega", "register"]
