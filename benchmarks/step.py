@@ -1,4 +1,4 @@
-"""The 1 kHz closed-loop step against a bare ``mj_step`` (issue 5), fast and clear controllers.
+"""The 1 kHz closed-loop step against a bare ``mj_step``, fast and clear controllers.
 
 Everything is measured in one process, interleaved over ``--repeats`` rounds (medians
 reported, minima in the JSON), so machine contention affects both sides of each ratio:
@@ -43,13 +43,24 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
-from workbench import fast as F  # noqa: E402
 from workbench.control import HierarchicalController, TaskReference, make_controller  # noqa: E402
+from workbench.control.compiled import FastHierarchicalController  # noqa: E402
+from workbench.control.kernels.hierarchy import control  # noqa: E402
+from workbench.control.kernels.newton_euler import (  # noqa: E402
+    coriolis_product,
+    gravity,
+    mass_matrix,
+    mass_matrix_dot_product,
+    task1_jacobians,
+    velocities,
+)
+from workbench.control.layout import O_LEN, P_ARM, P_GRAV, S_J1D, S_JB, S_M  # noqa: E402
 from workbench.io import atomic_write_json  # noqa: E402
 from workbench.plant.model import NV, Plant  # noqa: E402
 from workbench.references import Hold, Sine  # noqa: E402
 from workbench.scenario import Scenario  # noqa: E402
-from workbench.sim import ClosedLoop, Episode  # noqa: E402
+from workbench.sim.closed_loop import ClosedLoop  # noqa: E402
+from workbench.sim.runner import Episode  # noqa: E402
 
 
 # --------------------------------------------------------------------------- timers
@@ -102,27 +113,27 @@ def closed_loop_us(plant: Plant, controller: Any, q0: np.ndarray, n: int, cmd: T
 @njit
 def _dynamics_loop(n, topo, cdof, cinert, crb, qvel, subtree_com, site_xpos, params, W2, W6, WV, x1, x2):
     for _ in range(n):
-        M, J1, J1d = W2[F._S_M], W2[F._S_JB], W2[F._S_J1D]
+        M, J1, J1d = W2[S_M], W2[S_JB], W2[S_J1D]
         cvel, cdd, U, Ab, Fb, Hb = W6[0], W6[1], W6[2], W6[3], W6[4], W6[5]
         t1, t2, t3, g, cx, mz = WV[0], WV[1], WV[2], WV[3], WV[4], WV[5]
-        F._velocities(topo, cdof, qvel, cvel, cdd)
-        F._mass_matrix(topo, crb, cdof, params[F._P_ARM:F._P_ARM + NV], M, t1)
-        F._gravity(topo, cinert, cdof, params[F._P_GRAV:F._P_GRAV + 3], t2, Fb, g)
-        F._task1_jacobians(topo, cdof, cdd, cvel, subtree_com, site_xpos, J1, J1d)
-        F._coriolis_product(topo, cinert, cdof, cvel, cdd, qvel, x2, U, Ab, Fb, t1, t2, t3, cx)
-        F._coriolis_product(topo, cinert, cdof, cvel, cdd, qvel, x1, U, Ab, Fb, t1, t2, t3, cx)
-        F._mass_matrix_dot_product(topo, cinert, cdof, cvel, cdd, x1, U, Ab, Fb, Hb, t1, t2, t3, mz)
+        velocities(topo, cdof, qvel, cvel, cdd)
+        mass_matrix(topo, crb, cdof, params[P_ARM:P_ARM + NV], M, t1)
+        gravity(topo, cinert, cdof, params[P_GRAV:P_GRAV + 3], t2, Fb, g)
+        task1_jacobians(topo, cdof, cdd, cvel, subtree_com, site_xpos, J1, J1d)
+        coriolis_product(topo, cinert, cdof, cvel, cdd, qvel, x2, U, Ab, Fb, t1, t2, t3, cx)
+        coriolis_product(topo, cinert, cdof, cvel, cdd, qvel, x1, U, Ab, Fb, t1, t2, t3, cx)
+        mass_matrix_dot_product(topo, cinert, cdof, cvel, cdd, x1, U, Ab, Fb, Hb, t1, t2, t3, mz)
 
 
 @njit
 def _kernel_loop(n, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, rq, rqd, rqdd, params, topo,
                  W2, W6, WV, warm, out, ctrl):
     for _ in range(n):
-        F._control(a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, rq, rqd, rqdd, params, topo,
-                   W2, W6, WV, warm, out, ctrl)
+        control(a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, rq, rqd, rqdd, params, topo,
+                W2, W6, WV, warm, out, ctrl)
 
 
-def fast_kernel_parts(ctrl: F.FastHierarchicalController, d: mujoco.MjData, cmd: TaskReference,
+def fast_kernel_parts(ctrl: FastHierarchicalController, d: mujoco.MjData, cmd: TaskReference,
                       n: int) -> tuple[float, float]:
     """(kernel us, of which dynamics-query passes us), both timed inside compiled loops."""
     ctrl.compute(d, cmd)
@@ -130,7 +141,7 @@ def fast_kernel_parts(ctrl: F.FastHierarchicalController, d: mujoco.MjData, cmd:
     params = ctrl._params
     W2, W6, WV = ctrl._W2.copy(), ctrl._W6.copy(), ctrl._WV.copy()
     warm = ctrl._warm.copy()
-    out = np.empty(F._O_LEN)
+    out = np.empty(O_LEN)
     x1, x2 = ctrl._WV[3].copy(), ctrl._WV[4].copy()
     _kernel_loop(1, *args, cmd.q, cmd.qd, cmd.qdd, params, ctrl._topo, W2, W6, WV, warm, out, out[:NV].copy())
     _dynamics_loop(1, ctrl._topo, d.cdof, d.cinert, d.crb, d.qvel, d.subtree_com, d.site_xpos, params,
@@ -145,7 +156,7 @@ def fast_kernel_parts(ctrl: F.FastHierarchicalController, d: mujoco.MjData, cmd:
     return kernel, dyn
 
 
-def kernel_in_loop_us(plant: Plant, ctrl: F.FastHierarchicalController, q0: np.ndarray, n: int,
+def kernel_in_loop_us(plant: Plant, ctrl: FastHierarchicalController, q0: np.ndarray, n: int,
                       cmd: TaskReference) -> tuple[float, float]:
     """Median per-step time of the kernel call from Python (dispatch included) and of
     ``compute_ctrl`` in a running closed loop (``mj_step1`` -> timed call -> ``mj_step2``)."""
@@ -154,14 +165,14 @@ def kernel_in_loop_us(plant: Plant, ctrl: F.FastHierarchicalController, q0: np.n
     loop.reset(q0)
     ctrl.compute(d, cmd)  # views and parameters in place
     args, ctl = ctrl._views.args, d.ctrl
-    out, pc = np.empty(F._O_LEN), time.perf_counter
+    out, pc = np.empty(O_LEN), time.perf_counter
     kernel, whole = [], []
     for k in range(n):
         mujoco.mj_step1(m, d)
         if k % 2:
             t0 = pc()
-            F._control(*args, cmd.q, cmd.qd, cmd.qdd, ctrl._params, ctrl._topo, ctrl._W2, ctrl._W6, ctrl._WV,
-                       ctrl._warm, out, ctl)
+            control(*args, cmd.q, cmd.qd, cmd.qdd, ctrl._params, ctrl._topo, ctrl._W2, ctrl._W6, ctrl._WV,
+                    ctrl._warm, out, ctl)
             kernel.append(pc() - t0)
         else:
             t0 = pc()

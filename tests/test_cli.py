@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from workbench.cli import main
+from workbench.cli.main import command_modules
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -44,10 +45,19 @@ def test_bad_config_file(tmp_path) -> None:
     assert not out.exists()
 
 
-def test_help() -> None:
-    for cmd in ("simulate", "validate"):
-        r = run_cli(cmd, "--help")
-        assert r.returncode == 0 and "usage" in r.stdout
+COMMANDS = ("compare", "simulate", "validate", "view", "optimize", "train")
+
+
+def test_every_command_is_listed() -> None:
+    assert sorted(name for name, _ in command_modules()) == sorted(COMMANDS)
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_help(cmd: str) -> None:
+    r = run_cli(cmd, "--help")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"usage: workbench {cmd} ")
+    assert "options:" in r.stdout and r.stderr == ""
 
 
 def test_reference_returning_the_wrong_shape_is_refused(tmp_path) -> None:

@@ -106,12 +106,6 @@ def close_to_display(cell: str, value: float | None) -> bool:
     return shown is not None and math.isclose(shown, value, rel_tol=6e-3, abs_tol=1e-12)
 
 
-def get_path(obj: dict, path: str):
-    for part in path.split("."):
-        obj = obj[part]
-    return obj
-
-
 # ------------------------------------------------------------------------------ one small comparison
 @pytest.fixture(scope="module")
 def small(tmp_path_factory) -> dict:
@@ -185,6 +179,7 @@ def test_pdf_has_the_expected_pages(small) -> None:
 
 
 def test_table_numbers_equal_metrics_json(small) -> None:
+    from workbench.analysis.metrics import EpisodeMetrics
     from workbench.report import TABLES
 
     tokens = pdf_pages(small["out"] / "report.pdf")[1]
@@ -193,6 +188,7 @@ def test_table_numbers_equal_metrics_json(small) -> None:
     checked = 0
     for k, (_, columns) in enumerate(TABLES):
         for r in records:
+            m = EpisodeMetrics.from_dict(r)  # what metrics.json says, read back into the typed metrics
             label = f"{r['scenario']['q2_0']:g}"
             while not (tokens[pos] == r["reference"] and tokens[pos + 1] == label):
                 pos += 1  # the next row of this table (rows are drawn in order)
@@ -200,8 +196,8 @@ def test_table_numbers_equal_metrics_json(small) -> None:
             if k == 0:
                 assert cells[0] == r["status"]
                 cells = cells[1:]
-            for (header, path), cell in zip(columns, cells, strict=True):
-                assert close_to_display(cell, get_path(r, path)), (r["reference"], label, header, cell)
+            for column, cell in zip(columns, cells, strict=True):
+                assert close_to_display(cell, column.value(m)), (r["reference"], label, column.header, cell)
                 checked += 1
             pos += 2
     assert checked == len(records) * sum(len(c) for _, c in TABLES)
@@ -216,6 +212,162 @@ def test_csv_is_the_json_flattened(small) -> None:
         assert float(row["task1.y_e_max_mm"]) == r["task1"]["y_e_max_mm"]
         assert float(row["thrust.impulse_Ns"]) == r["thrust"]["impulse_Ns"]
         assert row["optimality_gap"] == ""
+
+
+# ------------------------------------------------------------------------------ the metrics' schema
+#: one episode's metrics as ``workbench simulate`` writes them: keys and nesting (the spec of metrics.json)
+CORE_SCHEMA = {
+    "reference": None, "scenario": {"q2_0": None, "duration_s": None, "mode": None, "limits": None},
+    "status": None, "reason": None, "peak_q2_rad": None, "q2_at_end_rad": None, "energy_gain_J": None,
+    "task1": {"y_e_max_mm": None, "y_e_rms_mm": None, "orientation_max_mrad": None, "orientation_rms_mrad": None,
+              "yaw_max_mrad": None, "yaw_rms_mrad": None},
+    "thrust": {"Fx_rms_N": None, "Fx_peak_N": None, "Fy_rms_N": None, "Fy_peak_N": None, "tau_z_rms_Nm": None,
+               "tau_z_peak_Nm": None, "impulse_Ns": None},
+    "limits": {"torque_peak_ratio": None, "speed_peak_ratio": None, "saturated_fraction": None},
+    "wall_s": None, "real_time_factor": None,
+}
+#: ... and as a comparison writes them (metrics.json of ``workbench compare``)
+COMPARED_SCHEMA = CORE_SCHEMA | {"time_to_reach": {"amplitude_rad": None, "t_s": None}, "optimality_gap": None,
+                                 "reference_spec": None, "trace": None}
+#: the header of metrics.csv, in order
+CSV_COLUMNS = [
+    "reference", "scenario.q2_0", "scenario.duration_s", "scenario.mode", "scenario.limits", "status", "reason",
+    "peak_q2_rad", "q2_at_end_rad", "energy_gain_J", "task1.y_e_max_mm", "task1.y_e_rms_mm",
+    "task1.orientation_max_mrad", "task1.orientation_rms_mrad", "task1.yaw_max_mrad", "task1.yaw_rms_mrad",
+    "thrust.Fx_rms_N", "thrust.Fx_peak_N", "thrust.Fy_rms_N", "thrust.Fy_peak_N", "thrust.tau_z_rms_Nm",
+    "thrust.tau_z_peak_Nm", "thrust.impulse_Ns", "limits.torque_peak_ratio", "limits.speed_peak_ratio",
+    "limits.saturated_fraction", "wall_s", "real_time_factor", "time_to_reach.amplitude_rad", "time_to_reach.t_s",
+    "optimality_gap", "reference_spec", "trace",
+]
+
+
+def schema(obj: dict) -> dict:
+    """The keys of ``obj`` and of its nested objects, in order (values dropped)."""
+    return {k: schema(v) if isinstance(v, dict) else None for k, v in obj.items()}
+
+
+def test_metrics_json_and_csv_follow_the_schema(small) -> None:
+    for r in small["metrics"]:
+        assert schema(r) == COMPARED_SCHEMA and list(schema(r)) == list(COMPARED_SCHEMA)
+    with (small["out"] / "metrics.csv").open() as fh:
+        assert next(csv.reader(fh)) == CSV_COLUMNS
+
+
+def test_typed_metrics_round_trip_and_flatten() -> None:
+    from workbench.analysis.metrics import EpisodeMetrics, episode_metrics
+    from workbench.paper import PAPER_AMPLITUDE
+    from workbench.references import Sine
+    from workbench.scenario import Scenario
+    from workbench.sim.runner import Episode
+
+    sc = Scenario(q2_0=0.1, duration_s=0.3)
+    episode = Episode(sc)
+    m = episode_metrics(episode.run(Sine(), "sine"), sc, "sine", episode.plant.dt)
+    assert schema(m.to_dict()) == CORE_SCHEMA  # what `workbench simulate` writes: no comparison keys
+    assert m.task1.y_e_max_mm == m.to_dict()["task1"]["y_e_max_mm"] == m.flat()["task1.y_e_max_mm"]
+    c = m.with_comparison(time_to_reach=EpisodeMetrics.failed("x", sc, "ok", "", PAPER_AMPLITUDE).time_to_reach,
+                          reference_spec="sine")
+    assert schema(c.to_dict()) == COMPARED_SCHEMA and list(c.flat()) == CSV_COLUMNS
+    assert EpisodeMetrics.from_dict(c.to_dict()) == c
+    with pytest.raises(ValueError, match="unknown keys"):
+        EpisodeMetrics.from_dict(c.to_dict() | {"peak_q2": 1.0})
+
+
+def test_a_failed_episode_has_every_key_and_no_number() -> None:
+    from workbench.analysis.metrics import EpisodeMetrics
+    from workbench.scenario import Scenario
+
+    m = EpisodeMetrics.failed("boom", Scenario(q2_0=0.1), "crashed", "killed by signal SIGSEGV", 0.32)
+    assert schema(m.to_dict()) == COMPARED_SCHEMA
+    numbers = [v for k, v in m.flat().items() if isinstance(v, float) and k not in ("wall_s", "scenario.q2_0",
+                                                                                    "scenario.duration_s",
+                                                                                    "time_to_reach.amplitude_rad")]
+    assert len(numbers) == 21 and all(math.isnan(v) for v in numbers)
+    assert (m.status, m.reason, m.time_to_reach.amplitude_rad) == ("crashed", "killed by signal SIGSEGV", 0.32)
+
+
+# ------------------------------------------------------------------------------ roles, settings, layering
+ROLE_REFERENCES = '''
+from pathlib import Path
+
+
+class Planner:
+    """Declares itself the optimum; its name says nothing of the kind."""
+
+    is_optimum = True
+
+    def reset(self, scenario):
+        pass
+
+    def __call__(self, t, q, qdot):
+        return 0.0, 0.0
+
+
+class Learner:
+    """Declares a training curve (a classmethod returning the CSV beside this file)."""
+
+    @classmethod
+    def training_curve(cls):
+        return Path(__file__).with_name("curve.csv")
+
+    def reset(self, scenario):
+        pass
+
+    def __call__(self, t, q, qdot):
+        return 0.0, 0.0
+'''
+
+
+def test_references_declare_their_roles(tmp_path) -> None:
+    from workbench.compare import resolve_references
+
+    f = tmp_path / "roles.py"
+    f.write_text(ROLE_REFERENCES)
+    (tmp_path / "curve.csv").write_text("timesteps,episodes,wall_s,mean_episode_reward\n10,1,0.5,-3\n20,2,1.0,-1\n")
+    (tmp_path / "metadata.json").write_text('{"algorithm": "mine", "steps": 20}')
+    planner, learner, hold = resolve_references([f"{f}:Planner", f"{f}:Learner", "hold"])
+    assert planner.is_optimum and not learner.is_optimum and not hold.is_optimum
+    assert planner.training_curve is None and hold.training_curve is None
+    curve = learner.training_curve
+    assert curve is not None and curve.error is None and not curve.missing
+    assert list(curve.columns["mean_episode_reward"]) == [-3.0, -1.0]
+    assert curve.metadata == {"algorithm": "mine", "steps": 20}
+
+
+def test_the_shipped_baselines_declare_their_roles() -> None:
+    from workbench.compare import resolve_references
+
+    sac, trajopt, energy = resolve_references(["sac", "trajopt", "energy"])
+    assert trajopt.is_optimum and not sac.is_optimum and not energy.is_optimum
+    assert sac.training_curve is not None and sac.training_curve.source == "models/sac/reward_curve.csv"
+    assert len(sac.training_curve.columns["timesteps"]) > 10
+    assert trajopt.training_curve is None and energy.training_curve is None
+
+
+def test_settings_name_the_model_file_actually_loaded(tmp_path, monkeypatch) -> None:
+    import shutil
+
+    from workbench.compare.settings import capture_settings
+    from workbench.paths import MODELS_DIR
+    from workbench.scenario import Scenario
+
+    assert capture_settings(Scenario()).model_path == "models/sam.xml"
+    copy = tmp_path / "my_plant.xml"
+    shutil.copy(MODELS_DIR / "sam.xml", copy)
+    monkeypatch.setenv("WORKBENCH_MODEL", str(copy))
+    s = capture_settings(Scenario(platform_force_N=15.0))
+    assert s.model_path == str(copy) and s.error is None
+    assert s.platform_force_N == 15.0 and s.gains is not None and s.cond_limit and len(s.torque_limit) == 7
+
+
+def test_the_report_imports_no_physics() -> None:
+    """The report draws what the comparison captured: importing it loads no plant, controller or MuJoCo."""
+    code = ("import sys, workbench.report; "
+            "print(sorted(m for m in sys.modules if m == 'mujoco' or m.startswith(('workbench.plant', "
+            "'workbench.control', 'workbench.sim', 'workbench.compare'))))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
 
 
 # ------------------------------------------------------------------------------ failures stay local
@@ -247,21 +399,28 @@ def test_failing_references_are_marked_and_the_others_complete(tmp_path) -> None
     assert any("SIGSEGV" in t for t in table)
 
 
-def test_optimality_gap_is_relative_to_trajopt() -> None:
+def test_optimality_gap_is_relative_to_the_declared_optimum() -> None:
+    from dataclasses import replace
+
+    from workbench.analysis.metrics import EpisodeMetrics
     from workbench.compare import EpisodeOutcome, ReferenceInfo, add_optimality_gaps
     from workbench.scenario import Scenario
 
-    opt = ReferenceInfo("trajopt", "trajopt", is_optimum=True)
-    other = ReferenceInfo("energy", "energy")
+    opt = ReferenceInfo("planner", "planner", is_optimum=True)  # the role, not the name, makes it the optimum
+    other = ReferenceInfo("trajopt", "trajopt")
     a, b = Scenario(q2_0=0.1), Scenario(q2_0=0.0)
-    eps = [EpisodeOutcome(opt, a, 0, "t_a", {"status": "ok", "peak_q2_rad": 1.2}),
-           EpisodeOutcome(opt, b, 1, "t_b", {"status": "failed", "peak_q2_rad": float("nan")}),
-           EpisodeOutcome(other, a, 0, "e_a", {"status": "ok", "peak_q2_rad": 0.9}),
-           EpisodeOutcome(other, b, 1, "e_b", {"status": "ok", "peak_q2_rad": 0.5})]
+
+    def metrics(name: str, sc: Scenario, status: str, peak: float) -> EpisodeMetrics:
+        return replace(EpisodeMetrics.failed(name, sc, status, ""), peak_q2_rad=peak)
+
+    eps = [EpisodeOutcome(opt, a, 0, "t_a", metrics("planner", a, "ok", 1.2)),
+           EpisodeOutcome(opt, b, 1, "t_b", metrics("planner", b, "failed", float("nan"))),
+           EpisodeOutcome(other, a, 0, "e_a", metrics("trajopt", a, "ok", 0.9)),
+           EpisodeOutcome(other, b, 1, "e_b", metrics("trajopt", b, "ok", 0.5))]
     add_optimality_gaps(eps)
-    assert eps[0].metrics["optimality_gap"] == pytest.approx(1.0)
-    assert eps[2].metrics["optimality_gap"] == pytest.approx(0.75)
-    assert eps[1].metrics["optimality_gap"] is None and eps[3].metrics["optimality_gap"] is None
+    assert eps[0].metrics.optimality_gap == pytest.approx(1.0)
+    assert eps[2].metrics.optimality_gap == pytest.approx(0.75)
+    assert eps[1].metrics.optimality_gap is None and eps[3].metrics.optimality_gap is None
 
 
 # ------------------------------------------------------------------------------ bad input, atomicity

@@ -199,11 +199,11 @@ def test_options_are_validated() -> None:
 def test_goals_15s(q2_0: float, peak_goal: float) -> None:
     trace, ep = run(q2_0, 15.0)
     m = episode_metrics(trace, ep.scenario, "energy", ep.plant.dt)
-    assert m["status"] == "ok"
-    assert m["peak_q2_rad"] >= peak_goal
-    assert m["task1"]["y_e_max_mm"] <= 0.5
-    assert m["task1"]["orientation_max_mrad"] <= 2.0
-    assert m["task1"]["yaw_max_mrad"] <= 2.0
-    assert m["limits"]["torque_peak_ratio"] <= 1.0
-    assert m["energy_gain_J"] > 0.0
+    assert m.status == "ok"
+    assert m.peak_q2_rad >= peak_goal
+    assert m.task1.y_e_max_mm <= 0.5
+    assert m.task1.orientation_max_mrad <= 2.0
+    assert m.task1.yaw_max_mrad <= 2.0
+    assert m.limits.torque_peak_ratio <= 1.0
+    assert m.energy_gain_J > 0.0
     assert np.array_equal(trace.ref_raw, trace.ref)

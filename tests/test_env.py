@@ -101,6 +101,22 @@ def test_matches_episode_run_exactly(env: SwingUpEnv) -> None:
     assert np.array_equal(obs[:-1, NV:], trace.qdot[k].astype(np.float32))
 
 
+def test_bookkeeping_matches_the_trace(env: SwingUpEnv) -> None:
+    """The env's peak |q2| and task-1 maxima are the episode trace's, agent step by agent step (one stepper)."""
+    actions = np.random.default_rng(4).uniform(-1, 1, size=(10, 2))
+    env.reset(seed=0)
+    infos = [env.step(a)[-1] for a in actions]
+    trace = Episode(SHORT, env.plant, env.controller).run(Replay(actions, env.agent_rate_hz), "replay")
+    h = env.hold_steps
+    for i, info in enumerate(infos):
+        e1 = trace.e1[i * h:(i + 1) * h]
+        assert info["peak_q2"] == np.abs(trace.q[:(i + 1) * h, Q2]).max()
+        assert info["y_e_max_mm"] == 1e3 * np.abs(e1[:, 0]).max()
+        assert info["orientation_max_mrad"] == pytest.approx(1e3 * np.linalg.norm(e1[:, 1:4], axis=1).max(),
+                                                             rel=1e-12)
+        assert info["yaw_max_mrad"] == 1e3 * np.abs(e1[:, 4]).max()
+
+
 def test_actions_pass_through_the_reference_limiter(env: SwingUpEnv) -> None:
     env.reset(seed=0)
     env.step(np.array([1.0, -1.0]))

@@ -1,4 +1,4 @@
-"""The fast controller (workbench/fast.py) against the clear one, and the fast episode loop.
+"""The compiled controller (workbench/control/compiled.py) against the clear one, and the fast episode loop.
 
 The clear :class:`HierarchicalController` is the oracle: every output part on random states,
 and a whole 15 s closed-loop episode, must agree to 1e-9 relative.  The one quantity the
@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from workbench.analysis.validation import M_dot, random_state
-from workbench.control import HierarchicalController, SingularJacobian, TaskReference, make_controller
+from workbench.control import Controller, HierarchicalController, SingularJacobian, TaskReference, make_controller
 from workbench.control.compiled import FastControlOutput, FastHierarchicalController
+from workbench.control.layout import O_CTRL, O_E1, O_TAU, O_UP
 from workbench.plant.model import NV, Q2, Q5, Q7, Plant
 from workbench.plant.tasks import M1, euler_xyz
 from workbench.references import ElbowSample, Hold, ReferenceLimiter, Sine, normalise
@@ -193,6 +194,44 @@ def test_make_controller_default_is_fast(plant: Plant) -> None:
         make_controller(plant, impl="numpy")
 
 
+def test_both_controllers_satisfy_the_protocol(plant: Plant) -> None:
+    """The closed loop's one-call path and reset exist on both; compute_ctrl writes actuator_controls."""
+    clear, fast = HierarchicalController(plant), FastHierarchicalController(plant)
+    assert isinstance(clear, Controller) and isinstance(fast, Controller)
+    assert not isinstance(fast, HierarchicalController)  # composed, not a subclass
+    q, qdot = random_state(plant, clear, seed=73)
+    d = _data(plant, q, qdot)
+    ref = TaskReference.elbows(0.1, -0.3)
+    ctrl = np.full(NV, 7.0)
+    out = clear.compute_ctrl(d, ref, ctrl)
+    assert np.array_equal(ctrl, clear.actuator_controls(out))
+    buf = out.as_buffer()  # the layout the closed loop records, as the fast output's own buffer
+    assert np.array_equal(buf[O_TAU:O_TAU + NV], out.tau) and np.array_equal(buf[O_CTRL:O_CTRL + NV], ctrl)
+    assert np.array_equal(buf[O_E1:O_E1 + M1], out.e1) and np.array_equal(buf[O_UP:O_UP + 3], out.u_p)
+    clear.reset()
+    strict = HierarchicalController(plant, cond_limit=out.cond / 2)
+    ctrl = np.full(NV, 7.0)
+    with pytest.raises(SingularJacobian):
+        strict.compute_ctrl(d, ref, ctrl)
+    assert np.all(ctrl == 7.0)
+
+
+def test_analysis_delegates_with_the_fast_settings(plant: Plant) -> None:
+    """decompose / tau_u follow the fast controller's settings; mu_matrix uses the analytic J_bar_dot."""
+    fast = FastHierarchicalController(plant)
+    q, qdot = random_state(plant, fast, seed=74)
+    d = _data(plant, q, qdot)
+    fast.projection = False
+    assert np.array_equal(fast.decompose(d).N, np.eye(NV))
+    fast.projection = True
+    clear = HierarchicalController(plant)
+    assert np.array_equal(fast.decompose(d).J_bar, clear.decompose(d).J_bar)
+    assert np.array_equal(fast.mu_matrix(d), clear.mu_matrix(d, J_bar_dot=fast.J_bar_dot))
+    fast.compensation = "none"
+    dec = fast.decompose(d)
+    assert not fast.tau_u(dec, q, qdot, fast.J_bar_dot(q, qdot), dec.J_bar @ qdot).any()
+
+
 # --------------------------------------------------------------------------- whole episodes
 class _Recorder:
     """Delegates to a controller and keeps every output part of every step."""
@@ -202,8 +241,7 @@ class _Recorder:
         self.task1 = inner.task1
 
     def reset(self) -> None:
-        if hasattr(self.inner, "reset"):
-            self.inner.reset()
+        self.inner.reset()
 
     def compute(self, d, ref):
         out = self.inner.compute(d, ref)
@@ -212,6 +250,11 @@ class _Recorder:
 
     def actuator_controls(self, out):
         return self.inner.actuator_controls(out)
+
+    def compute_ctrl(self, d, ref, ctrl):
+        out = self.compute(d, ref)
+        ctrl[:] = self.actuator_controls(out)
+        return out
 
 
 def test_15s_episode_equals_clear(plant: Plant) -> None:

@@ -5,7 +5,10 @@ import numpy as np
 import pytest
 
 from workbench.analysis.validation import M_dot, random_state
-from workbench.plant.model import NV, Q2, Q5, Q7, Q9, Plant
+from workbench.plant.model import NV, Q2, Q9, Plant
+from workbench.references import Sine
+from workbench.scenario import Scenario
+from workbench.sim.runner import Episode
 
 # plant.md: cable 0.3 kg, platform 4.0 kg, Kinova link table masses (sum 8.19 kg, paper 8.2 kg)
 LINK_MASSES = [1.697, 1.3773, 1.1636, 1.1636, 0.9302, 0.6781, 0.6781, 0.5]
@@ -76,28 +79,51 @@ def test_ee_jacobians_against_finite_differences(plant: Plant, rng) -> None:
 
 
 def test_actuators_deliver_commanded_torque(plant: Plant, controller, rng) -> None:
-    """qfrc_actuator equals tau when unsaturated; tau_p = J_u^T u_p (eq. 1)."""
+    """Below the limits qfrc_actuator is the command: tau_p = J_u^T u_p (eq. 1), the arm's torques as given."""
     m = plant.model
     d = mujoco.MjData(m)
     q, qdot = random_state(plant, controller, seed=5)
     d.qpos[:], d.qvel[:] = q, qdot
     mujoco.mj_forward(m, d)
-    tau = np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(-5, 5, 7)])
-    J_u = plant.J_u(d)
-    d.ctrl[:3] = np.linalg.solve(J_u.T, tau[:3])
-    d.ctrl[3:] = tau[3:]
+    # unsaturated by construction: every control strictly inside its actuator's force range
+    lim = plant.platform_limits
+    u_p = rng.uniform(-0.9, 0.9, 3) * [lim.force_N, lim.force_N, lim.torque_Nm]
+    tau_arm = rng.uniform(-0.9, 0.9, 7) * plant.torque_limit
+    assert np.all(np.abs(np.r_[u_p, tau_arm]) < m.actuator_forcerange[:, 1])
+    d.ctrl[:3], d.ctrl[3:] = u_p, tau_arm
     mujoco.mj_forward(m, d)
-    if np.all(np.abs(d.ctrl[:2]) < 20) and abs(d.ctrl[2]) < 2:
-        assert np.allclose(d.qfrc_actuator, tau, atol=1e-10)
+    J_u = plant.J_u(d)
+    assert np.allclose(d.qfrc_actuator, np.r_[J_u.T @ u_p, tau_arm], atol=1e-12)
     # saturation at Kinova's limits
     d.ctrl[3:] = 100.0
     mujoco.mj_forward(m, d)
     assert np.allclose(d.qfrc_actuator[3:], [39, 39, 39, 39, 9, 9, 9])
 
 
-def test_swing_axis_is_the_passive_pendulum(plant: Plant) -> None:
-    """At q2 = 0.1 gravity pulls the swing back: g[q2] > 0 in M qdd + c + g = tau."""
-    q = plant.home_q.copy()
-    q[Q2] = 0.1
-    assert plant.gravity(q)[Q2] > 0
-    assert Q5 < Q7
+def test_swing_axis_is_the_passive_pendulum(plant: Plant, controller, episode: Episode) -> None:
+    """q2 is unactuated: no arm motor has a moment on it, the (passive-mode) closed loop delivers no
+    generalised force on it, and its energy changes only by the work of the other joints."""
+    m = plant.model
+    for seed in range(5):  # wherever the plant is
+        d = plant.set_state(*random_state(plant, controller, seed=seed))
+        mujoco.mj_fwdActuation(m, d)
+        moment = plant.actuator_moment(d)
+        # the arm's seven motors act on their own joints only; only the platform wrench (through
+        # J_u, eq. 1) has leverage on q2, and passive mode chooses it so that tau[q2] = 0
+        assert np.array_equal(moment[3:], np.eye(NV)[3:])
+        assert np.array_equal(moment[:3, 3:], np.zeros((3, NV - 3)))
+    sc = Scenario(q2_0=0.1, duration_s=4.0)
+    tr = Episode(sc, episode.plant, episode.controller).run(Sine(), "sine")
+    assert tr.status == "ok"
+    assert np.abs(tr.tau_applied[:, Q2]).max() < 1e-9  # [N m]: round-off of u_p = J_u^-T tau_p at most
+    # Energy balance E(t_k) - E(0) = sum of tau_applied . qdot dt over the actuated joints (q2 left out: if
+    # anything acted on q2, or dissipated, the balance would miss it).  The trace's tau_applied acts over
+    # [t_k, t_k+1); with the trapezoidal velocity the Euler step's balance is exact to O(dt^2) per step,
+    # so O(dt) of the gross work over the episode: 1e-3 of it (dt = 1 ms times 1/s) bounds that with a
+    # margin of ten (the residual is ~1e-4 of it); the work itself is ~100 times the bound.
+    actuated = [j for j in range(NV) if j != Q2]
+    v_mid = (tr.qdot[:-1] + tr.qdot[1:]) / 2
+    work = np.sum(tr.tau_applied[:-1, actuated] * v_mid[:, actuated], axis=1) * plant.dt
+    tol = 1e-3 * np.abs(work).sum()
+    assert abs(work.sum()) > 100 * tol
+    assert np.abs((tr.energy[1:] - tr.energy[0]) - np.cumsum(work)).max() < tol

@@ -14,6 +14,7 @@ from workbench.references import (
     normalise,
     resolve,
 )
+from workbench.references.shaping import FastReferenceLimiter
 from workbench.scenario import Scenario
 
 
@@ -29,9 +30,10 @@ def test_normalise_forms() -> None:
         normalise((np.inf, 0))
 
 
-def test_limiter_respects_bounds_and_rate(rng) -> None:
+@pytest.mark.parametrize("limiter", [ReferenceLimiter, FastReferenceLimiter])
+def test_limiter_respects_bounds_and_rate(rng, limiter) -> None:
     sc = Scenario(rate_limit=1.2)
-    lim = ReferenceLimiter(sc, 1e-3, np.zeros(2))
+    lim = limiter(sc, 1e-3, np.zeros(2))
     prev = np.zeros(2)
     for _ in range(3000):
         cmd = lim.step(ElbowSample(rng.uniform(-3, 3, 2), rng.uniform(-5, 5, 2), rng.uniform(-50, 50, 2)))

@@ -11,6 +11,7 @@ from baselines.sac.reference import DEFAULT_POLICY, SACReference
 from baselines.sac.training import CURVE_COLUMNS, EVAL_COLUMNS, SACConfig, evaluate, policy_bytes, train
 from workbench.analysis.metrics import episode_metrics
 from workbench.cli import main
+from workbench.paper import INITIAL_ANGLES, PAPER_AMPLITUDE
 from workbench.plant.model import NV, Q2
 from workbench.references import check_protocol
 from workbench.scenario import Scenario
@@ -70,8 +71,8 @@ def test_reference_reproduces_the_environment(tmp_path: Path, small_model) -> No
     result = evaluate(small_model, env, [0.05])[0]
     trace = Episode(sc, env.plant, env.controller).run(ref, "sac")
     m = episode_metrics(trace, sc, "sac")
-    assert m["status"] == "ok"
-    assert m["peak_q2_rad"] == pytest.approx(result["peak_q2_rad"], rel=1e-12)
+    assert m.status == "ok"
+    assert m.peak_q2_rad == pytest.approx(result["peak_q2_rad"], rel=1e-12)
     obs, _ = env.reset(options={"q2_0": 0.05})
     k = 0
     while True:
@@ -188,18 +189,27 @@ def test_shipped_policy_artefacts() -> None:
     assert meta["episodes"] == int(rows[-1]["episodes"])
 
 
-@pytest.mark.parametrize(("q2_0", "goal"), [(0.1, 0.32), (0.0, 0.3), (-0.05, 0.3)])
-def test_shipped_policy_swings_up(q2_0: float, goal: float) -> None:
-    """The goals of issue 4, measured as `workbench simulate --reference sac --q2-0 X` measures them."""
+def _recorded_peak(q2_0: float) -> float:
+    """The peak |q2| the shipped policy reached from ``q2_0`` in the evaluation that selected it."""
+    meta = json.loads((DEFAULT_POLICY.parent / "metadata.json").read_text())
+    (row,) = [r for r in meta["policy"]["best"]["eval"] if r["q2_0"] == q2_0]
+    return float(row["peak_q2_rad"])
+
+
+@pytest.mark.parametrize("q2_0", INITIAL_ANGLES)
+def test_shipped_policy_swings_up(q2_0: float) -> None:
+    """Measured as `workbench simulate --reference sac --q2-0 X` measures it: within 10 % of what the policy
+    reached when training selected it (models/sac/metadata.json), and past the paper's amplitude."""
     sc = Scenario(q2_0=q2_0)
     trace = Episode(sc).run(SACReference(), "sac")
     m = episode_metrics(trace, sc, "sac")
-    assert m["status"] == "ok"
-    assert m["peak_q2_rad"] >= goal
-    assert float(np.abs(trace.q[:, Q2]).max()) == m["peak_q2_rad"]
-    assert m["task1"]["y_e_max_mm"] <= 0.5
-    assert m["task1"]["orientation_max_mrad"] <= 2.0
-    assert m["task1"]["yaw_max_mrad"] <= 2.0
+    assert m.status == "ok"
+    assert m.peak_q2_rad >= 0.9 * _recorded_peak(q2_0)
+    assert m.peak_q2_rad >= PAPER_AMPLITUDE
+    assert float(np.abs(trace.q[:, Q2]).max()) == m.peak_q2_rad
+    assert m.task1.y_e_max_mm <= 0.5
+    assert m.task1.orientation_max_mrad <= 2.0
+    assert m.task1.yaw_max_mrad <= 2.0
 
 
 def test_wall_time_limit_stops_training(tmp_path: Path) -> None:

@@ -160,12 +160,12 @@ def test_closed_loop_replay_reaches_the_predicted_peak(sc: Scenario) -> None:
     trace = Episode(sc).run(ref, "trajopt")
     m = episode_metrics(trace, sc, "trajopt")
     predicted = ref.solution.predicted_peak
-    assert m["status"] == "ok"
-    assert abs(m["peak_q2_rad"] - predicted) <= 0.05 * predicted
-    assert m["limits"]["torque_peak_ratio"] <= 1.0
-    assert m["task1"]["y_e_max_mm"] <= 0.5 and m["task1"]["orientation_max_mrad"] <= 2.0
+    assert m.status == "ok"
+    assert abs(m.peak_q2_rad - predicted) <= 0.05 * predicted
+    assert m.limits.torque_peak_ratio <= 1.0
+    assert m.task1.y_e_max_mm <= 0.5 and m.task1.orientation_max_mrad <= 2.0
     if sc.limits == "hardware":
-        assert m["limits"]["speed_peak_ratio"] <= 1.0
+        assert m.limits.speed_peak_ratio <= 1.0
 
 
 # ---------------------------------------------------------------------- cache keys and errors
@@ -213,5 +213,5 @@ def test_optimize_short_horizon_then_simulate(tmp_path: Path, monkeypatch, capsy
     ref = make("trajopt")
     trace = Episode(sc).run(ref, "trajopt")
     m = episode_metrics(trace, sc, "trajopt")
-    assert m["status"] == "ok" and m["limits"]["speed_peak_ratio"] <= 1.0
-    assert abs(m["peak_q2_rad"] - sol.predicted_peak) <= 0.05 * sol.predicted_peak
+    assert m.status == "ok" and m.limits.speed_peak_ratio <= 1.0
+    assert abs(m.peak_q2_rad - sol.predicted_peak) <= 0.05 * sol.predicted_peak

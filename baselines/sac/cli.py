@@ -1,7 +1,7 @@
 """``workbench train sac``: train the SAC reference on ``workbench/SwingUp-v0``.
 
-The algorithm lives in ``baselines/sac.py`` (``workbench`` never imports ``baselines`` at
-import time; this command loads it when run).
+The algorithm lives in :mod:`baselines.sac.training`, loaded when the command runs; the
+argparse defaults are :class:`~baselines.sac.config.SACConfig`'s (``--help`` imports no simulator).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from workbench.cli.common import finite_float
 from workbench.scenario import MODES
 
 ALGORITHMS = ("sac",)
-DEFAULT_STEPS = 45_000
 
 
 def _int_range(lo: int, hi: int, what: str):
@@ -63,64 +62,75 @@ def _angles(text: str) -> list[float]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from workbench.sim.env import DEFAULT_AGENT_RATE_HZ, DEFAULT_ENERGY_WEIGHT, DEFAULT_TASK1_WEIGHT, REWARDS
+    from baselines.sac.config import SACConfig
+    from workbench.sim.env_config import REWARDS
+
+    D = SACConfig()  # the defaults (one home: the dataclass)
+
+    def listed(values: list) -> str:
+        return ",".join(f"{v:g}" for v in values)
 
     p = sub.add_parser("train", help="train a learned reference (SAC)",
                        description="Train stable-baselines3's SAC on workbench/SwingUp-v0 with a progress bar, "
                        "periodic evaluation, checkpoints and resume (Ctrl-C saves a checkpoint). Writes "
                        "policy.zip, reward_curve.csv, eval.csv and metadata.json to --out.")
     p.add_argument("algorithm", choices=ALGORITHMS, help="the algorithm (sac)")
-    p.add_argument("--reward", choices=REWARDS, default="energy",
+    p.add_argument("--reward", choices=REWARDS, default=D.reward,
                    help="paper: exp(-5|q2-1|); energy: that plus the rise of the swing's equivalent amplitude, "
-                   "minus a task-1 error penalty (default energy)")
-    p.add_argument("--energy-weight", type=finite_float(0.0, 1000.0, "1/rad"), default=DEFAULT_ENERGY_WEIGHT,
-                   help=f"weight of the amplitude rise in the energy reward (default {DEFAULT_ENERGY_WEIGHT:g})")
-    p.add_argument("--task1-weight", type=finite_float(0.0, 1000.0, ""), default=DEFAULT_TASK1_WEIGHT,
+                   f"minus a task-1 error penalty (default {D.reward})")
+    p.add_argument("--energy-weight", type=finite_float(0.0, 1000.0, "1/rad"), default=D.energy_weight,
+                   help=f"weight of the amplitude rise in the energy reward (default {D.energy_weight:g})")
+    p.add_argument("--task1-weight", type=finite_float(0.0, 1000.0, ""), default=D.task1_weight,
                    help="weight of the task-1 error (over its goal) in the energy reward "
-                   f"(default {DEFAULT_TASK1_WEIGHT:g}; 0: none)")
+                   f"(default {D.task1_weight:g}; 0: none)")
     p.add_argument("--steps", type=_int_range(1, 10_000_000, "agent steps"), default=None,
-                   help=f"total agent steps (default {DEFAULT_STEPS} = 300 episodes of 15 s at 10 Hz; "
+                   help=f"total agent steps (default {D.total_timesteps}; "
                    "with --resume: the checkpoint's total unless given)")
-    p.add_argument("--agent-rate", type=finite_float(0.5, 1000.0, "Hz"), default=DEFAULT_AGENT_RATE_HZ,
-                   help=f"agent rate [Hz] (default {DEFAULT_AGENT_RATE_HZ:g}); the controller runs at 1 kHz")
-    p.add_argument("--net", type=_layers, default=[256, 256, 256, 256], metavar="W,W,...",
-                   help="hidden layers of actor and critics (default 256,256,256,256, the paper's)")
-    p.add_argument("--gamma", type=finite_float(0.5, 0.9999, ""), default=0.99, help="discount (default 0.99)")
-    p.add_argument("--learning-rate", type=finite_float(1e-6, 1e-1, ""), default=3e-4, help="(default 3e-4)")
-    p.add_argument("--batch-size", type=_int_range(1, 65536, ""), default=256, help="(default 256)")
-    p.add_argument("--buffer-size", type=_int_range(1, 10_000_000, "transitions"), default=100_000,
-                   help="replay buffer (default 100000)")
-    p.add_argument("--learning-starts", type=_int_range(0, 10_000_000, "steps"), default=1500,
-                   help="random-action steps before learning (default 1500 = 10 episodes)")
-    p.add_argument("--train-freq", type=_int_range(1, 10_000, "steps"), default=1,
-                   help="agent steps between updates (default 1)")
-    p.add_argument("--gradient-steps", type=_int_range(1, 10_000, ""), default=1,
-                   help="gradient steps per update (default 1: one per agent step)")
-    p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), default=0.1, metavar="RAD",
-                   help="initial swing angle when --q2-0-range is none (default 0.1, the paper's)")
-    p.add_argument("--q2-0-range", type=_angle_range, default=[-0.1, 0.1], metavar="LO,HI",
-                   help="draw each episode's initial angle uniformly from [LO, HI] (default -0.1,0.1; none: --q2-0)")
-    p.add_argument("--duration", type=finite_float(0.01, 600, "s"), default=15.0, metavar="S",
-                   help="episode length [s] (default 15, the paper's)")
-    p.add_argument("--mode", choices=MODES, default="passive", help="swing axis (default passive)")
-    p.add_argument("--eval-q2-0", type=_angles, default=[0.1, 0.0, -0.05], metavar="A,B,...",
-                   help="initial angles of the periodic deterministic evaluation (default 0.1,0,-0.05)")
-    p.add_argument("--eval-every", type=_int_range(1, 10_000_000, "steps"), default=3000,
-                   help="evaluate every N agent steps; the best policy is kept (default 3000)")
-    p.add_argument("--checkpoint-every", type=_int_range(1, 10_000_000, "steps"), default=5000,
-                   help="checkpoint every N agent steps (default 5000)")
-    p.add_argument("--max-wall", type=finite_float(1.0, 1e7, "s"), default=None, metavar="S",
+    p.add_argument("--agent-rate", type=finite_float(0.5, 1000.0, "Hz"), default=D.agent_rate_hz,
+                   help=f"agent rate [Hz] (default {D.agent_rate_hz:g}); the controller runs at 1 kHz")
+    p.add_argument("--net", type=_layers, default=D.net_arch, metavar="W,W,...",
+                   help=f"hidden layers of actor and critics (default {listed(D.net_arch)})")
+    p.add_argument("--gamma", type=finite_float(0.5, 0.9999, ""), default=D.gamma,
+                   help=f"discount (default {D.gamma:g})")
+    p.add_argument("--learning-rate", type=finite_float(1e-6, 1e-1, ""), default=D.learning_rate,
+                   help=f"(default {D.learning_rate:g})")
+    p.add_argument("--batch-size", type=_int_range(1, 65536, ""), default=D.batch_size,
+                   help=f"(default {D.batch_size})")
+    p.add_argument("--buffer-size", type=_int_range(1, 10_000_000, "transitions"), default=D.buffer_size,
+                   help=f"replay buffer (default {D.buffer_size})")
+    p.add_argument("--learning-starts", type=_int_range(0, 10_000_000, "steps"), default=D.learning_starts,
+                   help=f"random-action steps before learning (default {D.learning_starts})")
+    p.add_argument("--train-freq", type=_int_range(1, 10_000, "steps"), default=D.train_freq,
+                   help=f"agent steps between updates (default {D.train_freq})")
+    p.add_argument("--gradient-steps", type=_int_range(1, 10_000, ""), default=D.gradient_steps,
+                   help=f"gradient steps per update (default {D.gradient_steps})")
+    p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), default=D.q2_0, metavar="RAD",
+                   help=f"initial swing angle when --q2-0-range is none (default {D.q2_0:g})")
+    p.add_argument("--q2-0-range", type=_angle_range, default=D.q2_0_range, metavar="LO,HI",
+                   help="draw each episode's initial angle uniformly from [LO, HI] "
+                   f"(default {listed(D.q2_0_range) if D.q2_0_range else 'none'}; none: --q2-0)")
+    p.add_argument("--duration", type=finite_float(0.01, 600, "s"), default=D.duration_s, metavar="S",
+                   help=f"episode length [s] (default {D.duration_s:g})")
+    p.add_argument("--mode", choices=MODES, default=D.mode, help=f"swing axis (default {D.mode})")
+    p.add_argument("--eval-q2-0", type=_angles, default=D.eval_q2_0, metavar="A,B,...",
+                   help=f"initial angles of the periodic deterministic evaluation (default {listed(D.eval_q2_0)})")
+    p.add_argument("--eval-every", type=_int_range(1, 10_000_000, "steps"), default=D.eval_every,
+                   help=f"evaluate every N agent steps; the best policy is kept (default {D.eval_every})")
+    p.add_argument("--checkpoint-every", type=_int_range(1, 10_000_000, "steps"), default=D.checkpoint_every,
+                   help=f"checkpoint every N agent steps (default {D.checkpoint_every})")
+    p.add_argument("--max-wall", type=finite_float(1.0, 1e7, "s"), default=D.max_wall_s, metavar="S",
                    help="stop after S seconds of wall time (summed over resumed sessions), then evaluate and save")
-    p.add_argument("--rand-mass", type=finite_float(0.0, 0.49, ""), default=0.0, metavar="FRAC",
+    p.add_argument("--rand-mass", type=finite_float(0.0, 0.49, ""), default=D.randomise_mass, metavar="FRAC",
                    help="domain randomisation: scale each body's mass and inertia by U(1-FRAC, 1+FRAC)")
-    p.add_argument("--rand-cable", type=finite_float(0.0, 0.49, ""), default=0.0, metavar="FRAC",
+    p.add_argument("--rand-cable", type=finite_float(0.0, 0.49, ""), default=D.randomise_cable, metavar="FRAC",
                    help="domain randomisation: scale the cable length by U(1-FRAC, 1+FRAC)")
-    p.add_argument("--noise-q", type=finite_float(0.0, 1.0, "rad"), default=0.0, metavar="STD",
+    p.add_argument("--noise-q", type=finite_float(0.0, 1.0, "rad"), default=D.noise_q, metavar="STD",
                    help="sensor noise on the observed q [rad]")
-    p.add_argument("--noise-qdot", type=finite_float(0.0, 1.0, "rad/s"), default=0.0, metavar="STD",
+    p.add_argument("--noise-qdot", type=finite_float(0.0, 1.0, "rad/s"), default=D.noise_qdot, metavar="STD",
                    help="sensor noise on the observed qdot [rad/s]")
-    p.add_argument("--seed", type=_int_range(0, 2**31 - 1, ""), default=0, help="(default 0)")
-    p.add_argument("--threads", type=_int_range(1, 256, ""), default=1, help="torch threads (default 1)")
+    p.add_argument("--seed", type=_int_range(0, 2**31 - 1, ""), default=D.seed, help=f"(default {D.seed})")
+    p.add_argument("--threads", type=_int_range(1, 256, ""), default=D.threads,
+                   help=f"torch threads (default {D.threads})")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="policy, reward curve and metadata (default models/sac)")
     p.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
@@ -133,25 +143,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from baselines.sac.training import DEFAULT_OUT, DEFAULT_RUN_DIR, SACConfig, train
+    from baselines.sac.config import SACConfig
+    from baselines.sac.training import DEFAULT_OUT, DEFAULT_RUN_DIR, train
     from workbench.errors import UsageError
 
-    try:
-        config = SACConfig(reward=args.reward, energy_weight=args.energy_weight,
-                           task1_weight=args.task1_weight, agent_rate_hz=args.agent_rate,
-                           total_timesteps=args.steps or (1 if args.resume else DEFAULT_STEPS),
-                           net_arch=args.net, gamma=args.gamma,
-                           learning_rate=args.learning_rate, batch_size=args.batch_size,
-                           buffer_size=args.buffer_size, learning_starts=args.learning_starts,
-                           train_freq=args.train_freq, gradient_steps=args.gradient_steps, q2_0=args.q2_0,
-                           duration_s=args.duration, mode=args.mode,
-                           q2_0_range=args.q2_0_range, eval_every=args.eval_every, eval_q2_0=args.eval_q2_0,
-                           checkpoint_every=args.checkpoint_every,
-                           max_wall_s=args.max_wall, randomise_mass=args.rand_mass,
-                           randomise_cable=args.rand_cable, noise_q=args.noise_q, noise_qdot=args.noise_qdot,
-                           seed=args.seed, threads=args.threads)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    steps = args.steps or (1 if args.resume else SACConfig.total_timesteps)
+    # SACConfig and the scenario refuse bad values with a UsageError (one line, exit 2)
+    config = SACConfig(reward=args.reward, energy_weight=args.energy_weight,
+                       task1_weight=args.task1_weight, agent_rate_hz=args.agent_rate,
+                       total_timesteps=steps, net_arch=args.net, gamma=args.gamma,
+                       learning_rate=args.learning_rate, batch_size=args.batch_size,
+                       buffer_size=args.buffer_size, learning_starts=args.learning_starts,
+                       train_freq=args.train_freq, gradient_steps=args.gradient_steps, q2_0=args.q2_0,
+                       duration_s=args.duration, mode=args.mode,
+                       q2_0_range=args.q2_0_range, eval_every=args.eval_every, eval_q2_0=args.eval_q2_0,
+                       checkpoint_every=args.checkpoint_every,
+                       max_wall_s=args.max_wall, randomise_mass=args.rand_mass,
+                       randomise_cable=args.rand_cable, noise_q=args.noise_q, noise_qdot=args.noise_qdot,
+                       seed=args.seed, threads=args.threads)
     out = args.out or DEFAULT_OUT
     run_dir = args.run_dir or DEFAULT_RUN_DIR
     try:

@@ -22,13 +22,18 @@ class SACReference:
 
     ``policy``: an SB3 SAC zip (default: the shipped ``models/sac/policy.zip``); ``rate_hz``:
     how often it is called, by default the agent rate recorded in the ``metadata.json`` beside
-    the policy (the rate it was trained at).
+    the policy (the rate it was trained at).  ``training_curve``: the ``reward_curve.csv`` beside
+    the policy (the report plots it).
     """
+
+    #: the training curve of the shipped policy (an instance points at its own policy's)
+    training_curve = DEFAULT_POLICY.with_name("reward_curve.csv")
 
     def __init__(self, policy: str | os.PathLike = DEFAULT_POLICY, rate_hz: float | None = None) -> None:
         from stable_baselines3 import SAC
 
         self.path = Path(policy)
+        self.training_curve = self.path.with_name("reward_curve.csv")
         if not self.path.is_file():
             raise ReferenceProtocolError(f"SAC policy {str(self.path)!r} does not exist (train one with "
                                          "`workbench train sac`)")

@@ -21,134 +21,30 @@ import io
 import json
 import math
 import os
-import platform
 import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass
 from datetime import UTC, datetime
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from baselines.sac.config import SACConfig
+from workbench.analysis.provenance import provenance
 from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from workbench.paths import RUNS_DIR, SAC_DIR
-from workbench.scenario import Scenario
-from workbench.sim.env import (
-    DEFAULT_AGENT_RATE_HZ,
-    DEFAULT_ENERGY_WEIGHT,
-    DEFAULT_TASK1_WEIGHT,
-    REWARDS,
-    TASK1_GOALS,
-    Randomisation,
-    SwingUpEnv,
-)
+from workbench.references.protocol import TRAINING_CURVE_COLUMNS
+from workbench.sim.env import TASK1_GOALS, SwingUpEnv
 
 DEFAULT_OUT = SAC_DIR
 DEFAULT_RUN_DIR = RUNS_DIR / "sac"
 DEFAULT_POLICY = DEFAULT_OUT / "policy.zip"
-CURVE_COLUMNS = ("timesteps", "episodes", "wall_s", "mean_episode_reward")
+CURVE_COLUMNS = TRAINING_CURVE_COLUMNS
 EVAL_COLUMNS = ("timesteps", "episodes", "wall_s", "q2_0", "episode_reward", "peak_q2_rad", "status",
                 "y_e_max_mm", "orientation_max_mrad", "yaw_max_mrad")
-
-
-@dataclass
-class SACConfig:
-    """Everything that defines a training run (stored in the metadata and the checkpoint)."""
-
-    reward: str = "energy"
-    energy_weight: float = DEFAULT_ENERGY_WEIGHT
-    task1_weight: float = DEFAULT_TASK1_WEIGHT
-    agent_rate_hz: float = DEFAULT_AGENT_RATE_HZ
-    total_timesteps: int = 45_000
-    net_arch: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
-    gamma: float = 0.99
-    learning_rate: float = 3e-4
-    batch_size: int = 256
-    buffer_size: int = 100_000
-    learning_starts: int = 1500
-    train_freq: int = 1
-    gradient_steps: int = 1
-    tau: float = 0.005
-    ent_coef: str = "auto"
-    q2_0: float = 0.1
-    q2_0_range: list[float] | None = field(default_factory=lambda: [-0.1, 0.1])
-    duration_s: float = 15.0
-    mode: str = "passive"
-    randomise_mass: float = 0.0
-    randomise_cable: float = 0.0
-    noise_q: float = 0.0
-    noise_qdot: float = 0.0
-    eval_every: int = 3000
-    eval_q2_0: list[float] = field(default_factory=lambda: [0.1, 0.0, -0.05])
-    checkpoint_every: int = 5000
-    max_wall_s: float | None = None
-    curve_window: int = 10
-    seed: int = 0
-    threads: int = 1
-
-    def __post_init__(self) -> None:
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward {self.reward!r}: allowed values are {', '.join(REWARDS)}")
-        for name in ("total_timesteps", "batch_size", "buffer_size", "train_freq", "gradient_steps",
-                     "eval_every", "checkpoint_every", "curve_window", "threads"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} = {value!r}: expected a positive integer")
-        if not self.net_arch or any(int(n) < 1 for n in self.net_arch):
-            raise ValueError(f"net_arch = {self.net_arch!r}: expected positive layer widths")
-        if self.max_wall_s is not None and not self.max_wall_s > 0.0:
-            raise ValueError(f"max_wall_s = {self.max_wall_s!r}: must be > 0 s")
-        if not 0.0 < self.gamma < 1.0:
-            raise ValueError(f"gamma = {self.gamma!r}: allowed range is (0, 1)")
-        self.net_arch = [int(n) for n in self.net_arch]
-        self.scenario()  # validates q2_0, duration, mode
-        self.randomisation()
-
-    def scenario(self) -> Scenario:
-        return Scenario(q2_0=self.q2_0, duration_s=self.duration_s, mode=self.mode, seed=self.seed)
-
-    def randomisation(self) -> Randomisation:
-        return Randomisation(self.randomise_mass, self.randomise_cable, self.noise_q, self.noise_qdot)
-
-    def make_env(self, randomise: bool = True) -> SwingUpEnv:
-        """The training environment (``randomise=False``: the nominal one used for evaluation)."""
-        return SwingUpEnv(self.scenario(), reward=self.reward, agent_rate_hz=self.agent_rate_hz,
-                          q2_0_range=tuple(self.q2_0_range) if self.q2_0_range else None,
-                          energy_weight=self.energy_weight, task1_weight=self.task1_weight,
-                          randomisation=self.randomisation() if randomise else None)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SACConfig:
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in known})
-
-
-# ---------------------------------------------------------------------- environment facts
-def machine_info() -> dict[str, Any]:
-    """Where a run happened."""
-    import torch
-
-    return {"node": platform.node(), "platform": platform.platform(), "machine": platform.machine(),
-            "processor": platform.processor(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
-            "torch_threads": torch.get_num_threads()}
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of the packages a policy depends on."""
-    out = {}
-    for name in ("swing-up-workbench", "stable-baselines3", "gymnasium", "torch", "mujoco", "numpy"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = "not installed"
-    return out
 
 
 # ---------------------------------------------------------------------- evaluation
@@ -216,12 +112,6 @@ def write_csv(path: Path, columns: Sequence[str], rows: list[dict[str, Any]]) ->
     for row in rows:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
     atomic_write_text(path, buf.getvalue())
-
-
-def read_curve(path: str | Path) -> list[dict[str, float]]:
-    """Read a ``reward_curve.csv`` back (numbers as floats)."""
-    with open(path, newline="") as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
 # ---------------------------------------------------------------------- training
@@ -299,8 +189,7 @@ def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: SwingUpEnv, int
                    "minus 1 if task 1 missed its goals)",
                    "best": mon.best},
         "last_eval": mon.evals[-len(config.eval_q2_0):] if mon.evals else [],
-        "machine": machine_info(),
-        "packages": package_versions(),
+        **provenance(),  # project, commit, packages, machine, date: one home with the comparison's
         "config": config.to_dict(),
         "env": env.config(),
     }
@@ -438,5 +327,5 @@ def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | P
 
 
 __all__ = ["SACConfig", "TrainResult", "train", "evaluate", "rollout", "eval_score", "meets_task1_goals",
-           "policy_bytes", "read_curve", "machine_info", "package_versions", "DEFAULT_POLICY", "DEFAULT_OUT",
+           "policy_bytes", "DEFAULT_POLICY", "DEFAULT_OUT",
            "DEFAULT_RUN_DIR", "CURVE_COLUMNS", "EVAL_COLUMNS"]

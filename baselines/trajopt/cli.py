@@ -1,7 +1,8 @@
 """``workbench optimize``: (re)compute the cached trajectory-optimisation solutions (``trajopt``).
 
-Without ``--q2-0``/``--limits`` it computes the shipped default set: ``q2_0`` in 0.1, 0, -0.05
-rad times the ``paper`` and ``hardware`` limit profiles.  A solution already in the cache (same
+Without ``--q2-0``/``--limits`` it computes the shipped default set: ``q2_0`` in the paper's
+initial angles (:data:`workbench.paper.INITIAL_ANGLES`) times the ``paper`` and ``hardware``
+limit profiles.  A solution already in the cache (same
 plant, scenario, limits and settings) is kept unless ``--force`` is given.
 """
 
@@ -12,17 +13,19 @@ import sys
 from pathlib import Path
 
 from workbench.cli.common import add_scenario_args, scenario_from_args
+from workbench.paper import INITIAL_ANGLES
+from workbench.scenario import LIMIT_PROFILES
 
-DEFAULT_Q2_0 = (0.1, 0.0, -0.05)
-DEFAULT_LIMITS = ("paper", "hardware")
+DEFAULT_Q2_0 = INITIAL_ANGLES
+DEFAULT_LIMITS = LIMIT_PROFILES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("optimize", help="compute the trajopt reference's cached optimal trajectories",
                        description="Solve the swing-up optimal-control problem (CasADi + IPOPT, multiple "
                        "shooting) for each scenario and cache the solution under models/trajopt/, where "
-                       "`--reference trajopt` finds it.  Default: q2_0 = 0.1, 0, -0.05 rad, both limit "
-                       "profiles.")
+                       "`--reference trajopt` finds it.  Default: q2_0 = "
+                       f"{', '.join(f'{q:g}' for q in DEFAULT_Q2_0)} rad, both limit profiles.")
     add_scenario_args(p, multi_q2=True)
     p.add_argument("--force", action="store_true", help="re-solve even where a cached solution exists")
     p.add_argument("--cache-dir", type=Path, metavar="DIR",

@@ -19,6 +19,9 @@ class TrajOpt:
     run ``workbench optimize``.  ``__call__`` returns ``{"q", "qd", "qdd"}`` of ``(q5, q7)``.
     """
 
+    #: the optimum of a comparison: every reference's optimality gap is its peak over this one's
+    is_optimum = True
+
     def __init__(self, cache_dir: str | os.PathLike | None = None) -> None:
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self.settings = OCPSettings()

@@ -80,8 +80,8 @@ def decoupling(duration_s: float = 10.0, frequency_hz: float = 2.0, amplitude: f
         ep.controller.projection = projection
         tr = ep.run(Sine(frequency_hz, amplitude, math.pi / 2, ramp_s=0.5), "sweep")
         t1 = task1_metrics(tr)
-        result[f"{label}_y_e_max_mm"] = t1["y_e_max_mm"]
-        result[f"{label}_orientation_max_mrad"] = t1["orientation_max_mrad"]
+        result[f"{label}_y_e_max_mm"] = t1.y_e_max_mm
+        result[f"{label}_orientation_max_mrad"] = t1.orientation_max_mrad
         result[f"{label}_status"] = tr.status  # type: ignore[assignment]
     result["ratio"] = min(result["without_projection_y_e_max_mm"] / result["with_projection_y_e_max_mm"],
                           result["without_projection_orientation_max_mrad"]

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from workbench.cli.common import add_scenario_args, scenario_from_args
+from workbench.paper import INITIAL_ANGLES, PAPER_AMPLITUDE
 
 if TYPE_CHECKING:
     from workbench.compare import CompareResult
@@ -25,7 +26,7 @@ def positive_jobs(text: str) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from workbench.compare import DEFAULT_Q2_0, DEFAULT_REFERENCES, default_jobs
+    from workbench.compare import DEFAULT_REFERENCES, default_jobs
 
     p = sub.add_parser(
         "compare", help="run references x initial angles and write the PDF report (the main job)",
@@ -33,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "then write report.pdf, metrics.json, metrics.csv and the traces under --out. A reference that "
         "fails or diverges is marked in the report and the others complete; outputs are written "
         f"atomically. Defaults: references {', '.join(DEFAULT_REFERENCES)}; q2(0) = "
-        f"{', '.join(f'{q:g}' for q in DEFAULT_Q2_0)} rad; 15 s; passive swing axis; paper limits.")
+        f"{', '.join(f'{q:g}' for q in INITIAL_ANGLES)} rad; 15 s; passive swing axis; paper limits.")
     p.add_argument("--reference", action="append", metavar="NAME",
                    help="a registered name, module:Class or path/to/file.py:Class (repeatable; "
                    f"default {' '.join(DEFAULT_REFERENCES)})")
@@ -57,7 +58,7 @@ def _config_sets_q2(path: Path | None) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from workbench.compare import DEFAULT_Q2_0, DEFAULT_REFERENCES, CompareConfig, compare, default_jobs
+    from workbench.compare import DEFAULT_REFERENCES, CompareConfig, compare, default_jobs
 
     base = scenario_from_args(args)  # validates --config and the options (ScenarioError: exit 2)
     if args.q2_0:
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     elif _config_sets_q2(args.config):
         q2s = (base.q2_0,)
     else:
-        q2s = DEFAULT_Q2_0
+        q2s = INITIAL_ANGLES
     config = CompareConfig(references=tuple(args.reference or DEFAULT_REFERENCES), q2_0=q2s, base=base,
                            jobs=args.jobs or default_jobs(), render=not args.no_render,
                            video=args.video and not args.no_render)
@@ -78,17 +79,18 @@ def _summary(result: CompareResult, out: Path) -> None:
     """The comparison on the terminal: one line per episode, the reasons, where the outputs went."""
     from workbench.report import fmt
 
-    print(f"{'reference':<16} {'q2(0)':>6} {'status':<9} {'peak|q2|':>9} {'t(0.32)':>8} {'gap':>6} "
-          f"{'y_e max':>8} {'impulse':>8}")
+    print(f"{'reference':<16} {'q2(0)':>6} {'status':<9} {'peak|q2|':>9} {f't({PAPER_AMPLITUDE:g})':>8} "
+          f"{'gap':>6} {'y_e max':>8} {'impulse':>8}")
     for e in result.episodes:
         m = e.metrics
-        print(f"{e.reference.name:<16} {e.scenario.q2_0:>6g} {e.status:<9} {fmt(m.get('peak_q2_rad')):>9} "
-              f"{fmt(m['time_to_reach']['t_s']):>8} {fmt(m.get('optimality_gap')):>6} "
-              f"{fmt(m['task1']['y_e_max_mm']):>8} {fmt(m['thrust']['impulse_Ns']):>8}")
+        t_reach = m.time_to_reach.t_s if m.time_to_reach is not None else None
+        print(f"{e.reference.name:<16} {e.scenario.q2_0:>6g} {e.status:<9} {fmt(m.peak_q2_rad):>9} "
+              f"{fmt(t_reach):>8} {fmt(m.optimality_gap):>6} "
+              f"{fmt(m.task1.y_e_max_mm):>8} {fmt(m.thrust.impulse_Ns):>8}")
     reasons = {}
     for e in result.episodes:
         if e.status != "ok":
-            reasons.setdefault(f"{e.reference.name}: {e.status}: {e.metrics.get('reason', '')}", None)
+            reasons.setdefault(f"{e.reference.name}: {e.status}: {e.metrics.reason}", None)
     for r in reasons:
         print(f"  not ok: {r}")
     rend = result.render

@@ -37,20 +37,20 @@ def run(args: argparse.Namespace) -> int:
     name = refmod.reference_name(args.reference)
     episode = Episode(scenario)
     trace = episode.run(ref, name)
-    metrics = episode_metrics(trace, scenario, name, episode.plant.dt)
-    t1, lim = metrics["task1"], metrics["limits"]
-    print(f"{name}: status {metrics['status']}{' (' + metrics['reason'] + ')' if metrics['reason'] else ''}")
-    print(f"  peak |q2| {metrics['peak_q2_rad']:.3f} rad, q2(end) {metrics['q2_at_end_rad']:.3f} rad, "
-          f"energy gain {metrics['energy_gain_J']:.2f} J")
-    print(f"  task 1: y_e max {t1['y_e_max_mm']:.3g} mm, orientation max {t1['orientation_max_mrad']:.3g} mrad, "
-          f"yaw max {t1['yaw_max_mrad']:.3g} mrad")
-    print(f"  limits: torque {lim['torque_peak_ratio']:.2f}, speed {lim['speed_peak_ratio']:.2f} of Kinova's; "
-          f"saturated {100 * lim['saturated_fraction']:.1f} % of steps")
-    print(f"  {metrics['wall_s']:.2f} s wall, {metrics['real_time_factor']:.1f}x real time")
+    m = episode_metrics(trace, scenario, name, episode.plant.dt)
+    t1, lim = m.task1, m.limits
+    print(f"{name}: status {m.status}{' (' + m.reason + ')' if m.reason else ''}")
+    print(f"  peak |q2| {m.peak_q2_rad:.3f} rad, q2(end) {m.q2_at_end_rad:.3f} rad, "
+          f"energy gain {m.energy_gain_J:.2f} J")
+    print(f"  task 1: y_e max {t1.y_e_max_mm:.3g} mm, orientation max {t1.orientation_max_mrad:.3g} mrad, "
+          f"yaw max {t1.yaw_max_mrad:.3g} mrad")
+    print(f"  limits: torque {lim.torque_peak_ratio:.2f}, speed {lim.speed_peak_ratio:.2f} of Kinova's; "
+          f"saturated {100 * lim.saturated_fraction:.1f} % of steps")
+    print(f"  {m.wall_s:.2f} s wall, {m.real_time_factor:.1f}x real time")
     if args.json:
-        atomic_write_json(args.json, metrics)
+        atomic_write_json(args.json, m.to_dict())
     if args.trace:
         trace.save(args.trace)
     if not args.json:
-        print(dumps(metrics), end="")
-    return 0 if metrics["status"] == "ok" else 1
+        print(dumps(m.to_dict()), end="")
+    return 0 if m.status == "ok" else 1

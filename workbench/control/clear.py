@@ -2,7 +2,7 @@
 
 This is the clear implementation, written to read like the equations; it is the oracle
 against which any faster implementation is tested.  Sources: the paper, section 3;
-Dietrich & Ott, IEEE T-RO 36(1) 2020 (cross-coupling compensation); ``../shared/spec/controller.md``.
+Dietrich & Ott, IEEE T-RO 36(1) 2020 (cross-coupling compensation); ``docs/controller.md``.
 
 Two priority levels (n = 10, m1 = m2 = 5), so ``J_bar`` is square:
 
@@ -22,6 +22,7 @@ Swing-axis modes (the q2 entry of task 2):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import mujoco
@@ -113,11 +114,12 @@ class HierarchicalController:
         Cx = self.plant.coriolis_product(q, qdot, x)
         return dec.Lambda @ (dec.J_bar @ (dec.Minv @ Cx) - J_bar_dot @ x)
 
-    def mu_matrix(self, d: mujoco.MjData) -> np.ndarray:
-        """The full ``mu`` (analysis and tests)."""
+    def mu_matrix(self, d: mujoco.MjData,
+                  J_bar_dot: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+        """The full ``mu`` (analysis and tests); ``J_bar_dot(q, qdot)`` defaults to :meth:`J_bar_dot`."""
         q, qdot = d.qpos.copy(), d.qvel.copy()
         dec = self.decompose(d)
-        Jd = self.J_bar_dot(q, qdot)
+        Jd = (self.J_bar_dot if J_bar_dot is None else J_bar_dot)(q, qdot)
         C = self.plant.coriolis_matrix(q, qdot)
         return dec.Lambda @ (dec.J_bar @ dec.Minv @ C - Jd) @ dec.J_bar_inv
 
@@ -181,4 +183,16 @@ class HierarchicalController:
     def actuator_controls(out: ControlOutput) -> np.ndarray:
         """MuJoCo ``ctrl``: the platform wrench then the seven arm torques."""
         return np.concatenate([out.u_p, out.tau[3:]])
+
+    def compute_ctrl(self, d: mujoco.MjData, ref: TaskReference, ctrl: np.ndarray) -> ControlOutput:
+        """:meth:`compute`, also writing :meth:`actuator_controls` into ``ctrl`` (e.g. ``d.ctrl``).
+
+        ``ctrl`` is written only when the state is accepted (unchanged when this raises).
+        """
+        out = self.compute(d, ref)
+        ctrl[:] = self.actuator_controls(out)
+        return out
+
+    def reset(self) -> None:
+        """Start of an episode: nothing to restart (this implementation keeps no state between calls)."""
 

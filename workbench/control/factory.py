@@ -5,12 +5,12 @@ from __future__ import annotations
 from typing import Literal
 
 from workbench.control.clear import HierarchicalController
-from workbench.control.types import Mode
+from workbench.control.types import Controller, Mode
 from workbench.plant.model import Plant
 
 
 def make_controller(plant: Plant, mode: Mode = "passive", impl: Literal["fast", "clear"] = "fast",
-                    **options) -> HierarchicalController:
+                    **options) -> Controller:
     """The controller the episode loop and the environment use by default.
 
     ``impl="fast"`` (default): :class:`workbench.control.compiled.FastHierarchicalController`, the compiled

@@ -7,11 +7,16 @@ Both implementations (:mod:`workbench.control.clear`, the oracle, and
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
 from workbench.scenario import MODES  # noqa: F401  (one home of the swing-axis modes)
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from workbench.plant.tasks import Task1
 
 Mode = Literal["passive", "paper"]
 
@@ -59,6 +64,19 @@ class ControlOutput:
     F: np.ndarray
     cond: float
 
+    def as_buffer(self) -> np.ndarray:
+        """The parts in the compiled controller's flat buffer layout (:mod:`workbench.control.layout`),
+        as the closed loop records them."""
+        from workbench.control import layout as L  # numba's jit options live there: imported on use
+
+        buf = np.zeros(L.O_LEN)
+        n = len(self.tau)
+        for offset, part in ((L.O_TAU, self.tau), (L.O_G, self.g), (L.O_TAUU, self.tau_u), (L.O_JF, self.JbarT_F),
+                             (L.O_UP, self.u_p), (L.O_E1, self.e1), (L.O_V, self.v), (L.O_F, self.F)):
+            buf[offset:offset + len(part)] = part
+        buf[L.O_CTRL:L.O_CTRL + n] = np.concatenate([self.u_p, self.tau[3:]])
+        return buf
+
 
 @dataclass
 class Decomposition:
@@ -75,3 +93,40 @@ class Decomposition:
     Lambda1: np.ndarray
     Lambda2: np.ndarray
 
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the closed loop, the episode runner, the environment and the report use of a controller.
+
+    Both :class:`~workbench.control.clear.HierarchicalController` (the oracle) and
+    :class:`~workbench.control.compiled.FastHierarchicalController` satisfy it; the analyses
+    (``decompose``, ``mu_matrix``, ``J_bar_dot``, ``tau_u``) are outside it.
+    """
+
+    @property
+    def task1(self) -> Task1:
+        """Task 1 (its ``.ref`` is the held end-effector reference)."""
+
+    @property
+    def mode(self) -> Mode:
+        """The swing-axis mode (``passive`` or ``paper``)."""
+
+    @property
+    def gains(self) -> Gains:
+        """The PD gains of both levels."""
+
+    @property
+    def cond_limit(self) -> float:
+        """``cond(J_bar)`` past which :class:`SingularJacobian` is raised."""
+
+    def compute(self, d: mujoco.MjData, ref: TaskReference) -> ControlOutput:
+        """``tau`` and its parts (eq. 9) at the state held in ``d``; raises :class:`SingularJacobian`."""
+
+    def actuator_controls(self, out: ControlOutput) -> np.ndarray:
+        """MuJoCo ``ctrl`` for ``out``: the platform wrench then the seven arm torques."""
+
+    def compute_ctrl(self, d: mujoco.MjData, ref: TaskReference, ctrl: np.ndarray) -> ControlOutput:
+        """:meth:`compute`, also writing :meth:`actuator_controls` into ``ctrl`` (untouched when it raises)."""
+
+    def reset(self) -> None:
+        """The start of an episode (e.g. restart a warm-started iteration)."""

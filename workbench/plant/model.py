@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from workbench.errors import UsageError
 from workbench.paths import default_model_path
 
 NV = 10
@@ -51,7 +52,7 @@ class Plant:
     def __post_init__(self) -> None:
         m = self.model
         if m.nv != NV or m.nq != NV:
-            raise ValueError(f"model has nq={m.nq}, nv={m.nv}; the SAM plant needs 10 hinges")
+            raise UsageError(f"model has nq={m.nq}, nv={m.nv}; the SAM plant needs 10 hinges")
         self.data = mujoco.MjData(m)
         self.scratch = mujoco.MjData(m)
         self.ee_site = m.site("end_effector").id

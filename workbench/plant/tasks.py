@@ -113,10 +113,5 @@ class Task2:
         return self.J
 
 
-def task2_reference(q5_ref: float, q7_ref: float, q4_ref: float = 0.0, q6_ref: float = 0.0) -> np.ndarray:
-    """``x2_ref[2:5] = [0, q5_ref, 0, q7_ref]`` (paper section 4); the q2 entry is unused."""
-    return np.array([np.nan, q4_ref, q5_ref, q6_ref, q7_ref])
-
-
-__all__ = ["Task1", "Task1Reference", "Task2", "rotvec", "euler_xyz", "task2_reference",
+__all__ = ["Task1", "Task1Reference", "Task2", "rotvec", "euler_xyz",
            "M1", "M2", "TASK2_JOINTS", "Q5", "Q6", "Q7"]

@@ -11,6 +11,16 @@ A reference is any object with
 * optionally ``rate_hz``: the reference is called at that rate and held in between
   (zero-order hold); default: every 1 kHz control step.
 
+A reference may declare its roles in a comparison through optional class attributes (the
+comparison reads them; it never guesses a role from a reference's name):
+
+* ``is_optimum: bool = True`` — its peak |q2| is the optimum that every reference's
+  ``optimality_gap`` (peak / optimum's peak on the same scenario) divides by;
+* ``training_curve`` — the CSV of its training (columns :data:`TRAINING_CURVE_COLUMNS`, one
+  row per point), as a path or a no-argument callable (e.g. a ``classmethod``) returning one
+  (or ``None``); the report plots it on a page of its own, with the scalar entries of a
+  ``metadata.json`` beside the CSV where there is one.
+
 The workbench, not the reference, shapes what it returns (:mod:`workbench.references.shaping`).
 """
 
@@ -24,6 +34,9 @@ import numpy as np
 
 from workbench.errors import ReferenceProtocolError
 from workbench.scenario import Scenario
+
+#: the columns of a reference's ``training_curve`` CSV
+TRAINING_CURVE_COLUMNS = ("timesteps", "episodes", "wall_s", "mean_episode_reward")
 
 
 @runtime_checkable

@@ -1,23 +1,36 @@
-"""The closed loop: one plant and controller stepped at 1 kHz (``mj_step1`` -> control -> ``mj_step2``)."""
+"""The closed loop: the one stepper of everything that steps (the episode runner, the Gymnasium env).
+
+Each control step (:meth:`ClosedLoop.advance`): stop if the state diverged; the reference
+sample (held, or resampled every ``hold`` steps); the shaping
+(:class:`~workbench.references.shaping.FastReferenceLimiter`: bounds, rate); ``mj_step1`` ->
+controller -> ``mj_step2`` (stop if the hierarchy is singular); then one compiled call does
+the step's bookkeeping: the record row (:data:`workbench.sim.trace.RECORD`), the peak
+``|q2|``, the task-1 maxima and the divergence check of the new state.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
 import numpy as np
 from numba import njit
 
-from workbench.control.compiled import _NO_NRT, _O_E1, _O_LEN, _O_TAU, _O_UP
-from workbench.control.types import TaskReference
-from workbench.plant.model import NV, Plant
+from workbench.control.layout import JIT, O_E1, O_TAU, O_UP
+from workbench.control.types import SingularJacobian, TaskReference
+from workbench.plant.model import NV, Q2, Q5, Q7, Plant
+from workbench.references.protocol import ElbowSample
+from workbench.references.shaping import FastReferenceLimiter
+from workbench.scenario import Scenario
+from workbench.sim.trace import RECORD, RECORD_WIDTH
 
 #: |qdot| beyond which the episode is declared diverged [rad/s]
 DIVERGENCE_SPEED = 100.0
 
 
-@njit(cache=True, nogil=True, **_NO_NRT)
+@njit(**JIT)
 def _diverged(qpos: np.ndarray, qvel: np.ndarray, limit: float) -> bool:
     """Non-finite state or ``max |qdot| > limit`` (:meth:`ClosedLoop.diverged`)."""
     for x in qpos:
@@ -32,69 +45,119 @@ def _diverged(qpos: np.ndarray, qvel: np.ndarray, limit: float) -> bool:
     return fast
 
 
-# Columns of the per-step record of Episode.run (one row per control step).
-_REC = {"q": (0, NV), "qdot": (10, 20), "tau": (20, 30), "tau_applied": (30, 40), "e1": (40, 45),
-        "R": (45, 54), "ref_raw": (54, 56), "ref": (56, 58), "u_p": (58, 61), "u_p_applied": (61, 64),
-        "energy": (64, 65), "cond": (65, 66)}
-_REC_WIDTH = 66
+# Every index the bookkeeping kernel uses comes in its int argument ``lay`` (built by _layout from
+# the trace's RECORD and the controller's buffer layout), so its disk cache never holds a stale layout.
+(_L_Q, _L_QDOT, _L_TAU, _L_TAUA, _L_E1, _L_R, _L_RAW, _L_REF, _L_UP, _L_UPA, _L_ENERGY, _L_COND,
+ _L_O_TAU, _L_O_E1, _L_O_UP, _L_Q2, _L_EE, _L_LEN) = range(18)
+# The float argument ``bk``: the bookkeeping's state, then its constants.
+_B_PEAK = 0  # max |q2| over the states a step was started from
+_B_NEXT = 1  # |q2| of the current state (enters the peak when the next step starts from it)
+_B_E1 = 2  # 3 entries: max |y_e|, |rotvec|, |q1 error| since the last advance began
+_B_VEQ = 5  # potential energy of the hanging equilibrium (the record's energy is relative to it)
+_B_LIMIT = 6  # DIVERGENCE_SPEED
+_B_TWO = 7  # 2.0, the exponent of the task-1 orientation norm's squares (see _record)
+_B_LEN = 8
 
 
-@njit(cache=True, nogil=True, **_NO_NRT)
-def _record(rec: np.ndarray, k: int, buf: np.ndarray, cond: float, ref_raw: np.ndarray, ref_cmd: np.ndarray,
-            site_xmat: np.ndarray, ee_site: int, energy: np.ndarray, v_eq: float, qfrc_actuator: np.ndarray,
-            actuator_force: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, limit: float) -> bool:
-    """Row ``k`` of the episode record after ``mj_step2``, the next state in row ``k + 1``.
+def _layout(ee_site: int) -> np.ndarray:
+    lay = np.zeros(_L_LEN, dtype=np.int64)
+    for i, name in ((_L_Q, "q"), (_L_QDOT, "qdot"), (_L_TAU, "tau"), (_L_TAUA, "tau_applied"), (_L_E1, "e1"),
+                    (_L_R, "R"), (_L_RAW, "ref_raw"), (_L_REF, "ref"), (_L_UP, "u_p"), (_L_UPA, "u_p_applied"),
+                    (_L_ENERGY, "energy"), (_L_COND, "cond")):
+        col = RECORD[name]
+        lay[i] = col.start if isinstance(col, slice) else col
+    lay[_L_O_TAU], lay[_L_O_E1], lay[_L_O_UP] = O_TAU, O_E1, O_UP
+    lay[_L_Q2], lay[_L_EE] = Q2, ee_site
+    return lay
 
-    ``buf`` holds the control output in :class:`~workbench.control.compiled.FastControlOutput`'s layout.
-    ``site_xmat``, ``energy``, ``qfrc_actuator`` and ``actuator_force`` still belong to the
-    pre-step state (``mj_step2`` does not recompute them).  Returns whether the new state diverged.
+
+@njit(**JIT)
+def _record(rec: np.ndarray, k: int, lay: np.ndarray, bk: np.ndarray, buf: np.ndarray, cond: float,
+            ref_raw: np.ndarray, ref_cmd: np.ndarray, site_xmat: np.ndarray, energy: np.ndarray,
+            qfrc_actuator: np.ndarray, actuator_force: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> bool:
+    """The bookkeeping of step ``k`` after ``mj_step2``; returns whether the new state diverged.
+
+    Writes row ``k`` of ``rec`` and the new state into row ``k + 1`` (where ``rec`` has them; an
+    empty ``rec`` records nothing), and updates the peak ``|q2|`` and the task-1 maxima in ``bk``.
+    ``buf`` holds the control output in the compiled controller's buffer layout.  ``site_xmat``,
+    ``energy``, ``qfrc_actuator`` and ``actuator_force`` still belong to the pre-step state
+    (``mj_step2`` does not recompute them).
     """
-    r = rec[k]
-    for i in range(10):
-        r[20 + i] = buf[_O_TAU + i]
-        r[30 + i] = qfrc_actuator[i]
-    for i in range(5):
-        r[40 + i] = buf[_O_E1 + i]
-    for i in range(9):
-        r[45 + i] = site_xmat[ee_site, i]
-    r[54], r[55] = ref_raw[0], ref_raw[1]
-    r[56], r[57] = ref_cmd[1], ref_cmd[3]
-    for i in range(3):
-        r[58 + i] = buf[_O_UP + i]
-        r[61 + i] = actuator_force[i]
-    r[64] = energy[0] + energy[1] - v_eq
-    r[65] = cond
-    if k + 1 < rec.shape[0]:
-        nxt = rec[k + 1]
-        for i in range(10):
-            nxt[i] = qpos[i]
-            nxt[10 + i] = qvel[i]
-    return _diverged(qpos, qvel, limit)
+    if bk[_B_NEXT] > bk[_B_PEAK]:
+        bk[_B_PEAK] = bk[_B_NEXT]
+    e = lay[_L_O_E1]
+    a = abs(buf[e])
+    # buf[e + i] ** two with two = 2.0 known only at run time: libm's pow, the arithmetic the
+    # environment's NumPy scalars used (a literal 2 compiles to x * x, which differs in the last bit now and then)
+    two = bk[_B_TWO]
+    b = math.sqrt(buf[e + 1] ** two + buf[e + 2] ** two + buf[e + 3] ** two)
+    c = abs(buf[e + 4])
+    if a > bk[_B_E1]:
+        bk[_B_E1] = a
+    if b > bk[_B_E1 + 1]:
+        bk[_B_E1 + 1] = b
+    if c > bk[_B_E1 + 2]:
+        bk[_B_E1 + 2] = c
+    bk[_B_NEXT] = abs(qpos[lay[_L_Q2]])
+    if k < rec.shape[0]:
+        r = rec[k]
+        o, t, ta = lay[_L_O_TAU], lay[_L_TAU], lay[_L_TAUA]
+        for i in range(NV):
+            r[t + i] = buf[o + i]
+            r[ta + i] = qfrc_actuator[i]
+        o = lay[_L_E1]
+        for i in range(5):
+            r[o + i] = buf[e + i]
+        o, ee = lay[_L_R], lay[_L_EE]
+        for i in range(9):
+            r[o + i] = site_xmat[ee, i]
+        o = lay[_L_RAW]
+        r[o], r[o + 1] = ref_raw[0], ref_raw[1]
+        o = lay[_L_REF]
+        r[o], r[o + 1] = ref_cmd[1], ref_cmd[3]
+        o, u, ua = lay[_L_O_UP], lay[_L_UP], lay[_L_UPA]
+        for i in range(3):
+            r[u + i] = buf[o + i]
+            r[ua + i] = actuator_force[i]
+        r[lay[_L_ENERGY]] = energy[0] + energy[1] - bk[_B_VEQ]
+        r[lay[_L_COND]] = cond
+        if k + 1 < rec.shape[0]:
+            nxt = rec[k + 1]
+            o, od = lay[_L_Q], lay[_L_QDOT]
+            for i in range(NV):
+                nxt[o + i] = qpos[i]
+                nxt[od + i] = qvel[i]
+    return _diverged(qpos, qvel, bk[_B_LIMIT])
 
 
-def _as_buffer(out: Any) -> np.ndarray:
-    """Any controller's output in :class:`~workbench.control.compiled.FastControlOutput`'s buffer layout."""
-    buf = np.zeros(_O_LEN)
-    buf[_O_TAU:_O_TAU + NV] = out.tau
-    buf[_O_E1:_O_E1 + 5] = out.e1
-    buf[_O_UP:_O_UP + 3] = out.u_p
-    return buf
-
+_NO_RECORD = np.zeros((0, RECORD_WIDTH))
 
 
 class ClosedLoop:
     """One plant and controller stepped at 1 kHz: ``mj_step1`` -> controller -> ``mj_step2``.
 
-    The episode loop and the Gymnasium environment both drive the plant through this class.
-    After :meth:`step`, ``data``'s kinematics (``site_xmat``, ``energy``) still belong to the
-    state at which the control was computed (``mj_step2`` integrates without recomputing them).
+    :meth:`reset` starts an episode (state, controller, limiter, bookkeeping); :meth:`advance`
+    runs control steps with the divergence and singularity checks, the reference shaping and
+    the per-step bookkeeping; :meth:`step` is the bare step (one command, no checks).  After a
+    step, ``data``'s kinematics (``site_xmat``, ``energy``) still belong to the state at which
+    the control was computed (``mj_step2`` integrates without recomputing them).
+
+    ``scenario`` gives the limiter's bounds and rate (default :class:`Scenario`); ``v_eq`` the
+    potential energy the record's ``energy`` is measured from.
     """
 
-    def __init__(self, plant: Plant, controller: Any) -> None:
+    def __init__(self, plant: Plant, controller: Any, scenario: Scenario | None = None, v_eq: float = 0.0) -> None:
         self.plant = plant
         self.controller = controller
+        self.scenario = scenario or Scenario()
         self.model, self.data = plant.model, plant.data
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl  # fixed buffers
+        self._lay = _layout(plant.ee_site)
+        self._bk = np.zeros(_B_LEN)
+        self._bk[_B_VEQ], self._bk[_B_LIMIT], self._bk[_B_TWO] = v_eq, DIVERGENCE_SPEED, 2.0
+        self.limiter: FastReferenceLimiter | None = None  # made by reset
+        self.k = 0
+        self.status, self.reason = "ok", ""
 
     @property
     def controller(self) -> Any:
@@ -103,21 +166,39 @@ class ClosedLoop:
     @controller.setter
     def controller(self, controller: Any) -> None:
         self._controller = controller
-        self._compute_ctrl = getattr(controller, "compute_ctrl", None)  # the fast controller's one-call path
+        self._compute_ctrl = controller.compute_ctrl  # the one-call path of the Controller protocol
 
     def reset(self, q: np.ndarray, qdot: np.ndarray | None = None) -> None:
+        """Start an episode at ``(q, qdot)`` (default at rest): step 0, status ``ok``, a fresh limiter."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[:] = q
         d.qvel[:] = 0.0 if qdot is None else qdot
         mujoco.mj_forward(m, d)
-        reset = getattr(self.controller, "reset", None)
-        if callable(reset):  # e.g. a warm-started iteration in the fast implementation
-            reset()
+        self.controller.reset()  # e.g. a warm-started iteration in the fast implementation
+        self.limiter = FastReferenceLimiter(self.scenario, self.plant.dt, d.qpos[[Q5, Q7]])
+        self.k = 0
+        self.status, self.reason = "ok", ""
+        bk = self._bk
+        bk[_B_PEAK] = bk[_B_NEXT] = abs(float(d.qpos[Q2]))
+        bk[_B_E1:_B_E1 + 3] = 0.0
 
     @property
     def time(self) -> float:
         return float(self.data.time)
+
+    @property
+    def peak_q2(self) -> float:
+        """Max ``|q2|`` over the states a step was started from since :meth:`reset` (the initial one included)."""
+        return float(self._bk[_B_PEAK])
+
+    @property
+    def e1_max(self) -> np.ndarray:
+        """Task-1 error maxima over the steps of the last :meth:`advance`.
+
+        ``|y_e|`` [m], ``|rotvec(R R_ref^T)|`` [rad], ``|q1 - q1_ref|`` [rad].
+        """
+        return self._bk[_B_E1:_B_E1 + 3].copy()
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the current ``(q, qdot)``."""
@@ -131,11 +212,60 @@ class ClosedLoop:
         """Advance one control period; raises :class:`SingularJacobian` near singularity."""
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)
-        if self._compute_ctrl is not None:
-            out = self._compute_ctrl(d, cmd, self._ctrl)
-        else:
-            out = self._controller.compute(d, cmd)
-            self._ctrl[:] = self._controller.actuator_controls(out)
+        out = self._compute_ctrl(d, cmd, self._ctrl)
         mujoco.mj_step2(m, d)
         return out
 
+    def advance(self, steps: int, sample: ElbowSample | None = None, *,
+                resample: Callable[[int], ElbowSample] | None = None, hold: int = 1,
+                record: np.ndarray | None = None, progress: Callable[[int], None] | None = None) -> int:
+        """Run up to ``steps`` control steps; returns how many were taken (fewer once the episode stops).
+
+        The reference: ``sample`` held throughout, or ``resample(k)`` at every step ``k`` (counted
+        from :meth:`reset`) that is a multiple of ``hold`` (zero-order hold).  ``record``: the
+        episode's record (rows indexed by ``k``, :data:`~workbench.sim.trace.RECORD`'s columns,
+        row ``k`` holding the state at step ``k`` before it is taken).  ``progress(k)`` is called every
+        1000 steps.  A diverged state (checked before every step and of the state reached) or
+        a singular hierarchy ends the episode: ``status`` and ``reason`` say which and when.
+        """
+        if self.limiter is None:
+            raise RuntimeError("call reset() before advance()")
+        if self.status != "ok":
+            return 0
+        d = self.data
+        rec = _NO_RECORD if record is None else record
+        lay, bk = self._lay, self._bk
+        bk[_B_E1:_B_E1 + 3] = 0.0
+        limit_step, step, record_step = self.limiter.step, self.step, _record
+        qpos, qvel = self._qpos, self._qvel
+        qfrc_actuator, actuator_force, site_xmat, energy = d.qfrc_actuator, d.actuator_force, d.site_xmat, d.energy
+        # the state may have been set from outside since the last step
+        diverged = bool(_diverged(qpos, qvel, DIVERGENCE_SPEED))
+        bk[_B_NEXT] = abs(float(qpos[Q2]))
+        k0 = k = self.k
+        for k in range(k0, k0 + steps):
+            if diverged:
+                break
+            if resample is not None and k % hold == 0:
+                sample = resample(k)
+            cmd = limit_step(sample)
+            try:
+                out = step(cmd)
+            except SingularJacobian as exc:
+                bk[_B_PEAK] = max(bk[_B_PEAK], bk[_B_NEXT])  # the step started from the current state
+                self._stop("singular", f"{exc}", k)
+                break
+            buf = out.as_buffer()  # the output in the compiled controller's buffer layout
+            diverged = record_step(rec, k, lay, bk, buf, float(out.cond), sample.q, cmd.q, site_xmat, energy,
+                                   qfrc_actuator, actuator_force, qpos, qvel)
+            if progress is not None and k % 1000 == 999:
+                progress(k + 1)
+        else:
+            k = k0 + steps  # all taken
+        self.k = k
+        if diverged and self.status == "ok":
+            self._stop("diverged", f"|qdot| exceeded {DIVERGENCE_SPEED} rad/s", k)
+        return k - k0
+
+    def _stop(self, status: str, why: str, k: int) -> None:
+        self.status, self.reason = status, f"{why} at t = {k * self.plant.dt:.3f} s"

@@ -2,12 +2,12 @@
 
 * observation: ``[q, qdot]`` (20 values, the paper's ``q1..q10`` and their rates), float32, in
   ``|q| <= 2 pi``, ``|qdot| <= 100`` rad/s (the divergence speed; clipped there);
-* action: ``[q5_ref, q7_ref]`` in ``[-1, 1]`` rad, passed through the workbench's
-  :class:`~workbench.references.shaping.ReferenceLimiter` (scenario bounds and rate limit) exactly as
-  :meth:`workbench.sim.runner.Episode.run` does for any reference;
-* the controller runs at 1 kHz underneath (:class:`~workbench.sim.closed_loop.ClosedLoop` with the
-  controller of :func:`~workbench.control.factory.make_controller`); the agent acts at
-  ``agent_rate_hz`` (default 10 Hz) and its action is held in between (zero-order hold);
+* action: ``[q5_ref, q7_ref]`` in ``[-1, 1]`` rad, shaped by the workbench's limiter (scenario
+  bounds and rate limit) exactly as for any reference in :meth:`workbench.sim.runner.Episode.run`;
+* the controller runs at 1 kHz underneath, stepped by the same stepper as the episode runner's
+  (:meth:`~workbench.sim.closed_loop.ClosedLoop.advance`, with the controller of
+  :func:`~workbench.control.factory.make_controller`); the agent acts at ``agent_rate_hz``
+  (default 10 Hz) and its action is held in between (zero-order hold);
 * reward ``paper`` (default): ``exp(-5 |q2 - 1|)`` of the state at the end of the agent step;
   ``energy``: that term plus ``energy_weight`` times the rise, over the agent step, of the
   swing's *equivalent amplitude* ``A = arccos(cos(q2 - q2_eq) - q2dot^2 / (2 w^2))`` (the
@@ -39,7 +39,6 @@ reward="energy")`` after ``import workbench.sim.env``.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -47,22 +46,24 @@ import numpy as np
 from gymnasium import spaces
 
 from workbench.control.factory import make_controller
-from workbench.control.types import SingularJacobian
+from workbench.errors import UsageError
 from workbench.plant.equilibrium import consistent_configuration, hanging_equilibrium
-from workbench.plant.model import NV, Q2, Q5, Q7, Plant, PlatformLimits
+from workbench.plant.model import NV, Q2, Plant, PlatformLimits
 from workbench.references.protocol import ElbowSample
-from workbench.references.shaping import ReferenceLimiter
+from workbench.references.shaping import FastReferenceLimiter
 from workbench.scenario import Scenario
 from workbench.sim.closed_loop import DIVERGENCE_SPEED, ClosedLoop
+from workbench.sim.env_config import (
+    DEFAULT_AGENT_RATE_HZ,
+    DEFAULT_ENERGY_WEIGHT,
+    DEFAULT_TASK1_WEIGHT,
+    ENV_ID,
+    REWARDS,
+    TASK1_GOALS,
+    TASK1_PENALTY_CAP,
+    Randomisation,
+)
 
-ENV_ID = "workbench/SwingUp-v0"
-REWARDS = ("paper", "energy")
-DEFAULT_AGENT_RATE_HZ = 10.0
-DEFAULT_ENERGY_WEIGHT = 10.0
-DEFAULT_TASK1_WEIGHT = 0.05
-#: task-1 error goals (y_e [mm], orientation [mrad], yaw [mrad]) that normalise the task-1 penalty
-TASK1_GOALS = (0.5, 2.0, 2.0)
-TASK1_PENALTY_CAP = 20.0
 #: observation bound on |q| [rad] (|qdot| is bounded by the divergence speed); observations are clipped to it
 OBS_Q_BOUND = 2.0 * math.pi
 OBS_HIGH = np.concatenate([np.full(NV, OBS_Q_BOUND), np.full(NV, DIVERGENCE_SPEED)]).astype(np.float32)
@@ -110,39 +111,6 @@ def swing_omega(plant: Plant, task1: Any, q_eq: np.ndarray, h: float = 1e-5) -> 
     return math.sqrt(max(k, 1e-9) / m22)
 
 
-@dataclass(frozen=True)
-class Randomisation:
-    """Domain randomisation, drawn per episode from the environment's seeded generator.
-
-    ``mass``: each body's mass and inertia scaled by ``U(1 - mass, 1 + mass)``; ``cable``: the
-    cable length (platform offset, cable centre of mass and inertia) scaled by
-    ``U(1 - cable, 1 + cable)``; ``noise_q`` [rad], ``noise_qdot`` [rad/s]: standard deviations
-    of Gaussian noise added to the observation (the reward uses the true state).
-    """
-
-    mass: float = 0.0
-    cable: float = 0.0
-    noise_q: float = 0.0
-    noise_qdot: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("mass", "cable"):
-            v = getattr(self, name)
-            if not 0.0 <= v < 0.5:
-                raise ValueError(f"randomisation {name} = {v!r}: allowed range is [0, 0.5)")
-        for name in ("noise_q", "noise_qdot"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"randomisation {name} = {v!r}: allowed range is [0, 1]")
-
-    @property
-    def dynamics(self) -> bool:
-        return self.mass > 0.0 or self.cable > 0.0
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-
 class SwingUpEnv(gym.Env):
     """Swing-up of the suspended aerial manipulator by the elbow references (see the module docstring).
 
@@ -168,16 +136,16 @@ class SwingUpEnv(gym.Env):
                  render_mode: str | None = None) -> None:
         super().__init__()
         if reward not in REWARDS:
-            raise ValueError(f"reward {reward!r}: allowed values are {', '.join(REWARDS)}")
+            raise UsageError(f"reward {reward!r}: allowed values are {', '.join(REWARDS)}")
         if not 0.0 < agent_rate_hz <= 1000.0:
-            raise ValueError(f"agent_rate_hz = {agent_rate_hz!r}: allowed range is (0, 1000] Hz")
+            raise UsageError(f"agent_rate_hz = {agent_rate_hz!r}: allowed range is (0, 1000] Hz")
         if q2_0_range is not None:
             lo, hi = (float(x) for x in q2_0_range)
             if not -1.5 <= lo <= hi <= 1.5:
-                raise ValueError(f"q2_0_range = {q2_0_range!r}: need -1.5 <= lo <= hi <= 1.5 rad")
+                raise UsageError(f"q2_0_range = {q2_0_range!r}: need -1.5 <= lo <= hi <= 1.5 rad")
             q2_0_range = (lo, hi)
         if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r}: this environment does not render")
+            raise UsageError(f"render_mode {render_mode!r}: this environment does not render")
         self.scenario = scenario or Scenario()
         self.reward_name = reward
         self.agent_rate_hz = float(agent_rate_hz)
@@ -201,17 +169,36 @@ class SwingUpEnv(gym.Env):
 
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.limiter: ReferenceLimiter | None = None
-        self.k = 0
         self._obs = np.zeros(2 * NV, dtype=np.float32)
+
+    # the episode's state lives in the stepper
+    @property
+    def limiter(self) -> FastReferenceLimiter | None:
+        """The reference limiter of the current episode (``None`` before the first :meth:`reset`)."""
+        return self.loop.limiter
+
+    @property
+    def k(self) -> int:
+        """Control steps taken in the current episode."""
+        return self.loop.k
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``diverged`` or ``singular``."""
+        return self.loop.status
+
+    @property
+    def peak_q2(self) -> float:
+        """Peak ``|q2|`` so far in the current episode [rad]."""
+        return self.loop.peak_q2
 
     # ------------------------------------------------------------------ set-up
     def _build_controller(self) -> None:
         """Controller, closed loop, hanging equilibrium and swing frequency for the current model."""
         options = {} if self.impl is None else {"impl": self.impl}
         self.controller = make_controller(self.plant, mode=self.scenario.mode, **options)
-        self.loop = ClosedLoop(self.plant, self.controller)
         self.q_eq = hanging_equilibrium(self.plant, self.controller.task1)
+        self.loop = ClosedLoop(self.plant, self.controller, self.scenario)
         self.q2_eq = float(self.q_eq[Q2])
         self.omega = swing_omega(self.plant, self.controller.task1, self.q_eq)
 
@@ -255,10 +242,6 @@ class SwingUpEnv(gym.Env):
             q2_0 = self.scenario.q2_0
         q0 = consistent_configuration(self.plant, self.controller.task1, q2_0)
         self.loop.reset(q0)
-        self.limiter = ReferenceLimiter(self.scenario, self.dt, self.plant.data.qpos[[Q5, Q7]])
-        self.k = 0
-        self.status = "ok"
-        self.peak_q2 = abs(q2_0)
         self.amplitude = self._amplitude(self.plant.data.qpos, self.plant.data.qvel)
         self._obs = self._observe()
         info = {"q2_0": q2_0, "status": "ok", "amplitude": self.amplitude, **drawn}
@@ -272,29 +255,11 @@ class SwingUpEnv(gym.Env):
             raise RuntimeError("the episode has ended; call reset()")
         a = np.asarray(action, dtype=float).reshape(-1)
         if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"action {action!r}: expected two finite numbers (q5_ref, q7_ref)")
-        sample = ElbowSample(a.copy())
-        d, loop = self.plant.data, self.loop
-        e1_max = np.zeros(3)
-        for _ in range(min(self.hold_steps, self.n_steps - self.k)):
-            if loop.diverged():
-                self.status = "diverged"
-                break
-            q2 = float(d.qpos[Q2])
-            if abs(q2) > self.peak_q2:
-                self.peak_q2 = abs(q2)
-            cmd = self.limiter.step(sample)
-            try:
-                out = loop.step(cmd)
-            except SingularJacobian:
-                self.status = "singular"
-                break
-            e1 = out.e1
-            e1_max = np.maximum(e1_max, (abs(e1[0]), math.sqrt(e1[1] ** 2 + e1[2] ** 2 + e1[3] ** 2), abs(e1[4])))
-            self.k += 1
-        terminated = self.status != "ok"
-        if not terminated and loop.diverged():  # the final state of this period
-            self.status, terminated = "diverged", True
+            raise UsageError(f"action {action!r}: expected two finite numbers (q5_ref, q7_ref)")
+        loop = self.loop
+        loop.advance(min(self.hold_steps, self.n_steps - loop.k), ElbowSample(a.copy()))
+        e1_max = loop.e1_max  # over this agent step [m, rad, rad]
+        terminated = loop.status != "ok"
         if terminated:
             reward = 0.0  # the state is no longer trusted; the lost future reward is the penalty
         else:
@@ -351,5 +316,5 @@ def register() -> None:
 register()
 
 __all__ = ["ENV_ID", "OBS_HIGH", "observation", "REWARDS", "DEFAULT_AGENT_RATE_HZ", "DEFAULT_ENERGY_WEIGHT",
-           "DEFAULT_TASK1_WEIGHT", "TASK1_GOALS", "SwingUpEnv", "Randomisation", "paper_reward",
-           "equivalent_amplitude", "swing_omega", "register"]
+           "DEFAULT_TASK1_WEIGHT", "TASK1_GOALS", "TASK1_PENALTY_CAP", "SwingUpEnv", "Randomisation",
+           "paper_reward", "equivalent_amplitude", "swing_omega", "register"]

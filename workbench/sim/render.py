@@ -27,8 +27,6 @@ import numpy as np
 
 #: backends that render without a display on Linux, in the order they are tried
 BACKENDS = ("egl", "osmesa")
-#: the paper's sequence (section 5): t = 0, 5.3, 8.1, 9.2, 12.9, 14.2 s
-FILMSTRIP_TIMES = (0.0, 5.3, 8.1, 9.2, 12.9, 14.2)
 #: exit code of the render child when no OpenGL context could be created
 EXIT_NO_GL = 3
 #: ``swing``: a free camera looking along +y (like the model's ``side`` camera) framed so the

@@ -1,0 +1,90 @@
+"""What runs in a comparison's child processes: one episode, or the linearised analysis.
+
+Each child writes its result (or its failure, on one line) as JSON to a file the parent
+reads; a child that dies without writing is reported by the parent from its exit code.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import traceback
+from pathlib import Path
+from typing import Any
+
+from workbench.paper import PAPER_AMPLITUDE
+from workbench.scenario import Scenario
+
+
+def one_line(exc: BaseException) -> str:
+    """``Type: message (file:line)`` of an exception, on one line."""
+    msg = " ".join(str(exc).split())
+    where = ""
+    tb = traceback.extract_tb(exc.__traceback__)
+    if tb:
+        frame = tb[-1]
+        where = f" ({Path(frame.filename).name}:{frame.lineno})"
+    return f"{type(exc).__name__}: {msg}{where}" if msg else f"{type(exc).__name__}{where}"
+
+
+def _quiet_child() -> None:
+    """In a child: default Ctrl-C handling (the parent cleans up) and one thread per library.
+
+    A crash is reported by the parent from the exit signal, so the fault handler's dump is off.
+    """
+    import faulthandler
+
+    faulthandler.disable()
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        try:
+            torch.set_num_threads(1)
+        except Exception:  # a torch that refuses is slower, not wrong
+            pass
+
+
+def _write_result(path: str, obj: dict[str, Any]) -> None:
+    from workbench.io import atomic_write_text, dumps
+
+    atomic_write_text(path, dumps(obj))
+
+
+def episode_child(spec: str, name: str, scenario: dict[str, Any], trace_path: str, result_path: str,
+                  progress: Any, slot: int) -> None:
+    """Run one episode; write its metrics (``EpisodeMetrics.to_dict``) or its failure to ``result_path``."""
+    _quiet_child()
+    try:
+        import inspect
+
+        from workbench import references as refmod
+        from workbench.analysis.metrics import episode_metrics
+        from workbench.sim.runner import Episode
+
+        sc = Scenario(**scenario)
+        ref = refmod.make(spec)
+        episode = Episode(sc)
+        kw: dict[str, Any] = {}
+        if progress is not None and "progress" in inspect.signature(episode.run).parameters:
+            def report(frac: float) -> None:
+                progress[slot] = frac
+            kw["progress"] = report
+        trace = episode.run(ref, name, **kw)
+        metrics = episode_metrics(trace, sc, name, episode.plant.dt, amplitude=PAPER_AMPLITUDE)
+        trace.save(trace_path)
+        _write_result(result_path, {"ok": True, "metrics": metrics.to_dict()})
+    except Exception as exc:  # the reference may fail in any way: record it, let the others run
+        _write_result(result_path, {"ok": False, "status": "failed", "reason": one_line(exc)})
+
+
+def analysis_child(scenario: dict[str, Any], result_path: str) -> None:
+    """Linearise the closed loop about the hanging equilibrium; measure the simulated period."""
+    _quiet_child()
+    try:
+        from workbench.analysis.linearise import linearised_analysis
+
+        result = linearised_analysis(Scenario(**scenario))
+        _write_result(result_path, {"ok": True, "analysis": result})
+    except Exception as exc:
+        _write_result(result_path, {"ok": False, "reason": one_line(exc)})

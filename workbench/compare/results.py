@@ -1,0 +1,165 @@
+"""What a comparison produced: typed results, everything the report, the JSON and the CSV are made of.
+
+A leaf: nothing here imports the plant, the controller or a model file.  The comparison
+captures into these types every setting it ran with (:class:`RunSettings`), the training
+curve of each reference that declares one (:class:`TrainingCurve`) and its provenance, so the
+report reads them and reopens nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from workbench.analysis.metrics import EpisodeMetrics
+from workbench.scenario import Scenario
+
+if TYPE_CHECKING:
+    from workbench.compare.config import CompareConfig
+    from workbench.sim.trace import Trace
+
+
+@dataclass(frozen=True)
+class TrainingCurve:
+    """A reference's training curve as the comparison read it (or why it could not).
+
+    ``columns``: ``timesteps, episodes, wall_s, mean_episode_reward`` (see
+    :data:`workbench.references.protocol.TRAINING_CURVE_COLUMNS`); ``metadata``: the
+    ``metadata.json`` beside the curve, where there is one.
+    """
+
+    source: str  # the curve's path as the report shows it
+    columns: dict[str, np.ndarray] | None = None
+    missing: bool = False  # the declared file does not exist
+    error: str | None = None  # why it could not be read
+    metadata: dict[str, Any] | None = None
+    metadata_error: str | None = None
+
+
+@dataclass
+class ReferenceInfo:
+    """A reference as the comparison knows it: what was asked for, what it resolved to, its roles."""
+
+    name: str  # display name, unique within a comparison
+    spec: str  # what the user passed
+    target: str = ""  # module:Class it resolved to
+    error: str | None = None  # why it could not be loaded
+    is_optimum: bool = False  # declared: its peak is the optimum of the optimality gap
+    rate_hz: float | None = None
+    training_curve: TrainingCurve | None = None  # declared by the reference, read by the comparison
+
+
+@dataclass(frozen=True)
+class GainSettings:
+    """The controller's task bandwidths and damping ratio (a copy of its ``Gains``)."""
+
+    omega1: float
+    omega2: float
+    zeta: float
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """The plant, controller and limits the comparison ran with (captured, not rebuilt by the report)."""
+
+    model_path: str  # the MJCF loaded, as the report shows it
+    timestep_s: float = math.nan
+    total_mass_kg: float = math.nan
+    arm_mass_kg: float = math.nan
+    platform_force_N: float = math.nan
+    platform_torque_Nm: float = math.nan
+    torque_limit: tuple[float, ...] = ()  # Kinova q4..q10 [N m]
+    speed_limit: tuple[float, ...] = ()  # Kinova q4..q10 [rad/s]
+    controller: str = "?"
+    mode: str = ""
+    gains: GainSettings | None = None
+    cond_limit: float | None = None
+    error: str | None = None  # what could not be captured
+
+
+@dataclass
+class RenderSummary:
+    """How the frames came about: the backend that worked, or why none did."""
+
+    requested: bool
+    backend: str | None = None
+    backend_description: str | None = None
+    failures: dict[str, str] = field(default_factory=dict)
+    unavailable: str | None = None
+    wall_s: float = 0.0
+
+
+@dataclass
+class EpisodeOutcome:
+    """One reference on one scenario: its metrics and where its trace lies."""
+
+    reference: ReferenceInfo
+    scenario: Scenario
+    scenario_index: int
+    stem: str
+    metrics: EpisodeMetrics
+    trace_path: Path | None = None
+    frames: dict[str, np.ndarray] | None = None
+    render_error: str | None = None
+    _trace: Any = None
+
+    @property
+    def status(self) -> str:
+        return self.metrics.status
+
+    @property
+    def has_trace(self) -> bool:
+        return self.trace_path is not None and self.trace_path.exists()
+
+    def trace(self) -> Trace | None:
+        """The :class:`~workbench.sim.trace.Trace` (loaded on first use), or ``None``."""
+        if self._trace is None and self.has_trace:
+            from workbench.sim.trace import Trace
+
+            self._trace = Trace.load(self.trace_path)  # type: ignore[arg-type]
+        return self._trace
+
+
+@dataclass
+class CompareResult:
+    """Everything the report and the JSON/CSV are made of."""
+
+    config: CompareConfig
+    references: list[ReferenceInfo]
+    episodes: list[EpisodeOutcome]
+    analysis: dict[str, Any] | None
+    render: RenderSummary
+    provenance: dict[str, Any]
+    settings: RunSettings
+    wall_s: float
+    report_s: float = 0.0
+
+    def metrics(self) -> list[EpisodeMetrics]:
+        """The per-episode metrics, in reference-then-scenario order."""
+        return [e.metrics for e in self.episodes]
+
+    def records(self) -> list[dict[str, Any]]:
+        """The metrics JSON: one object per episode."""
+        return [m.to_dict() for m in self.metrics()]
+
+    def by_reference(self) -> dict[str, list[EpisodeOutcome]]:
+        out: dict[str, list[EpisodeOutcome]] = {r.name: [] for r in self.references}
+        for e in self.episodes:
+            out[e.reference.name].append(e)
+        return out
+
+    def filmstrip_episodes(self) -> list[EpisodeOutcome]:
+        """The episodes the filmstrip shows: every reference on the first scenario."""
+        return [e for e in self.episodes if e.scenario_index == 0]
+
+    def optimum(self) -> ReferenceInfo | None:
+        """The reference that declared itself the optimum (the first, if several did)."""
+        return next((r for r in self.references if r.is_optimum), None)
+
+    @property
+    def ok(self) -> bool:
+        return all(e.status == "ok" for e in self.episodes)

@@ -1,0 +1,292 @@
+"""Scheduling a comparison: up to ``jobs`` child processes busy, episodes first, then frames.
+
+Every episode runs in a child process (forked where the platform allows, so nothing is
+imported twice); whatever happens in one of them — an exception, a divergence, even a crash
+of the interpreter — becomes that episode's ``status`` and ``reason`` and the others complete.
+The filmstrip frames (and ``--video`` MP4s) are rendered by :mod:`workbench.sim.render` in
+child processes as soon as the episode they show has finished; the linearised analysis runs
+in a child beside the episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import re
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from multiprocessing.connection import wait as mp_wait
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import workbench.sim.render as rendermod
+from workbench.analysis.metrics import EpisodeMetrics
+from workbench.compare.children import analysis_child, episode_child
+from workbench.compare.config import CompareConfig
+from workbench.compare.outputs import WORK_DIR
+from workbench.compare.results import EpisodeOutcome, ReferenceInfo, RenderSummary
+from workbench.paper import PAPER_AMPLITUDE
+
+
+def slug(text: str) -> str:
+    """A file-name-safe form of ``text``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "reference"
+
+
+def episode_stem(name: str, q2_0: float) -> str:
+    return f"{slug(name)}_q2_{q2_0:+.3f}"
+
+
+@dataclass
+class _Task:
+    kind: str  # "episode" | "analysis" | "render"
+    key: str
+    start: Callable[[], Any]
+    handle: Any = None
+    backend: str | None = None
+    episode: EpisodeOutcome | None = None
+    job_path: Path | None = None
+    slot: int = 0
+
+
+class Scheduler:
+    """Keeps up to ``jobs`` child processes busy: episodes first, then frames."""
+
+    def __init__(self, config: CompareConfig, staging: Path, refs: list[ReferenceInfo]) -> None:
+        self.config = config
+        self.staging = staging
+        self.work = staging / WORK_DIR
+        self.work.mkdir(parents=True, exist_ok=True)
+        (staging / "traces").mkdir(exist_ok=True)
+        if config.video and config.render:
+            (staging / "videos").mkdir(exist_ok=True)
+        self.refs = refs
+        methods = mp.get_all_start_methods()
+        self.ctx = mp.get_context("fork" if "fork" in methods else "spawn")
+        self.episodes: list[EpisodeOutcome] = []
+        self.pending: list[_Task] = []
+        self.render_pending: list[_Task] = []
+        self.running: list[_Task] = []
+        self.analysis: dict[str, Any] | None = None
+        self.render = RenderSummary(requested=config.render)
+        self.backends = rendermod.candidate_backends()
+        self.progress = None
+        self.done_sim = 0.0
+        self.total_sim = 0.0
+        self.bar: Any = None
+        self._last_draw = 0.0
+
+    # ---- building the task list
+    def plan(self) -> None:
+        scenarios = self.config.scenarios()
+        runnable: list[tuple[EpisodeOutcome, int]] = []
+        for ref in self.refs:
+            for i, sc in enumerate(scenarios):
+                stem = episode_stem(ref.name, sc.q2_0)
+                if ref.error is not None:
+                    m = EpisodeMetrics.failed(ref.name, sc, "failed", ref.error, PAPER_AMPLITUDE)
+                    self.episodes.append(EpisodeOutcome(ref, sc, i, stem, m))
+                else:
+                    e = EpisodeOutcome(ref, sc, i, stem, EpisodeMetrics.failed(ref.name, sc, "not run", "",
+                                                                                PAPER_AMPLITUDE))
+                    self.episodes.append(e)
+                    runnable.append((e, len(runnable)))
+        self.progress = self.ctx.Array("d", max(1, len(runnable)), lock=False)
+        self.total_sim = sum(e.scenario.duration_s for e, _ in runnable)
+        if runnable and self.config.analysis:
+            self.pending.append(_Task("analysis", "analysis", self._start_analysis))
+        for e, slot in runnable:
+            self.pending.append(_Task("episode", e.stem, self._starter(e, slot), episode=e, slot=slot))
+
+    def _starter(self, e: EpisodeOutcome, slot: int) -> Callable[[], Any]:
+        def start() -> Any:
+            p = self.ctx.Process(target=episode_child, name=f"episode-{e.stem}", daemon=True,
+                                 args=(e.reference.spec, e.reference.name, e.scenario.to_dict(),
+                                       str(self.staging / "traces" / f"{e.stem}.npz"),
+                                       str(self.work / f"{e.stem}.json"), self.progress, slot))
+            p.start()
+            return p
+        return start
+
+    def _start_analysis(self) -> Any:
+        p = self.ctx.Process(target=analysis_child, name="analysis", daemon=True,
+                             args=(self.config.base.to_dict(), str(self.work / "analysis.json")))
+        p.start()
+        return p
+
+    # ---- finishing tasks
+    def _finish_episode(self, task: _Task) -> None:
+        e = task.episode
+        assert e is not None
+        p = task.handle
+        slot = task.slot
+        result_file = self.work / f"{e.stem}.json"
+        if result_file.exists():
+            res = json.loads(result_file.read_text())
+        else:
+            code = p.exitcode
+            if code is not None and code < 0:
+                try:
+                    why = f"killed by signal {signal.Signals(-code).name}"
+                except ValueError:
+                    why = f"killed by signal {-code}"
+            else:
+                why = f"exited with code {code}"
+            res = {"ok": False, "status": "crashed", "reason": f"the episode's process {why}"}
+        if res.get("ok"):
+            e.metrics = EpisodeMetrics.from_dict(res["metrics"])
+            e.trace_path = self.staging / "traces" / f"{e.stem}.npz"
+            self._queue_render(e)
+        else:
+            e.metrics = EpisodeMetrics.failed(e.reference.name, e.scenario, res.get("status", "failed"),
+                                              res.get("reason", ""), PAPER_AMPLITUDE)
+        self.done_sim += e.scenario.duration_s
+        if self.progress is not None:
+            self.progress[slot] = 0.0
+
+    def _queue_render(self, e: EpisodeOutcome) -> None:
+        cfg = self.config
+        if not cfg.render or self.render.unavailable:
+            return
+        want_stills = e.scenario_index == 0
+        if not (want_stills or cfg.video):
+            return
+        job = rendermod.RenderJob(
+            trace=str(e.trace_path),
+            times=list(cfg.filmstrip_times) if want_stills else [],
+            frames_out=str(self.work / f"{e.stem}.frames.npz") if want_stills else None,
+            video_out=str(self.staging / "videos" / f"{e.stem}.mp4") if cfg.video else None)
+        job_path = self.work / f"{e.stem}.render.json"
+        job.write(job_path)
+        self.render_pending.append(_Task("render", e.stem, lambda: None, episode=e, job_path=job_path))
+
+    def _start_render(self, task: _Task) -> bool:
+        if self.render.unavailable:
+            return False
+        backend = self.render.backend or next((b for b in self.backends if b not in self.render.failures), None)
+        if backend is None:
+            return False
+        task.backend = backend
+        task.handle = rendermod.start(task.job_path, backend)  # type: ignore[arg-type]
+        return True
+
+    def _finish_render(self, task: _Task) -> None:
+        proc = task.handle
+        err = proc.stderr.read() if proc.stderr else ""
+        proc.stderr and proc.stderr.close()
+        e = task.episode
+        assert e is not None and task.backend is not None
+        if proc.returncode == 0:
+            self.render.backend = task.backend
+            frames_out = self.work / f"{e.stem}.frames.npz"
+            if frames_out.exists():
+                with np.load(frames_out) as z:
+                    e.frames = {k: np.asarray(z[k]) for k in z.files}
+        elif proc.returncode == rendermod.EXIT_NO_GL and self.render.backend is None:
+            self.render.failures[task.backend] = rendermod.last_line(err)
+            if all(b in self.render.failures for b in self.backends):
+                self.render.unavailable = "; ".join(f"{b}: {why}" for b, why in self.render.failures.items())
+                self.render_pending.clear()
+            else:
+                self.render_pending.insert(0, task)  # again, with the next backend
+        else:
+            e.render_error = rendermod.last_line(err)
+
+    def _finish(self, task: _Task) -> None:
+        if task.kind == "episode":
+            self._finish_episode(task)
+        elif task.kind == "analysis":
+            f = self.work / "analysis.json"
+            res = json.loads(f.read_text()) if f.exists() else {"ok": False, "reason": "the analysis process "
+                                                                f"exited with code {task.handle.exitcode}"}
+            self.analysis = res.get("analysis") if res.get("ok") else {"error": res.get("reason", "")}
+        else:
+            self._finish_render(task)
+
+    # ---- the loop
+    def _done(self, task: _Task) -> bool:
+        h = task.handle
+        if task.kind == "render":
+            return h.poll() is not None
+        return h.exitcode is not None
+
+    def _update_bar(self) -> None:
+        if self.bar is None or self.bar.disable:
+            return
+        now = time.perf_counter()
+        if now - self._last_draw < 0.1 and self.running:
+            return
+        self._last_draw = now
+        running = 0.0
+        for t in self.running:
+            if t.kind == "episode" and t.episode is not None and self.progress is not None:
+                running += float(self.progress[t.slot]) * t.episode.scenario.duration_s
+        self.bar.n = round(min(self.done_sim + running, self.total_sim), 1)
+        self.bar.set_postfix_str(f"{sum(1 for t in self.running if t.kind == 'episode')} running", refresh=False)
+        self.bar.refresh()
+
+    def run(self) -> None:
+        self.plan()
+        from tqdm import tqdm
+
+        tqdm.monitor_interval = 0
+        self.bar = tqdm(total=round(self.total_sim, 1), unit="sim s", desc="compare", file=sys.stderr,
+                        disable=None if self.config.progress else True, leave=True, dynamic_ncols=True,
+                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
+                                   "[{elapsed}<{remaining}{postfix}]")
+        render_t0: float | None = None
+        try:
+            while self.pending or self.render_pending or self.running:
+                while len(self.running) < self.config.jobs and (self.pending or self.render_pending):
+                    if self.pending:
+                        task = self.pending.pop(0)
+                        task.handle = task.start()
+                    else:
+                        task = self.render_pending.pop(0)
+                        if not self._start_render(task):
+                            continue
+                        render_t0 = render_t0 or time.perf_counter()
+                    self.running.append(task)
+                if not self.running:
+                    break
+                handles = [t.handle.sentinel for t in self.running if t.kind != "render"]
+                if handles:
+                    mp_wait(handles, timeout=0.25)
+                else:
+                    time.sleep(0.05)
+                for task in [t for t in self.running if self._done(t)]:
+                    self.running.remove(task)
+                    if task.kind != "render":
+                        task.handle.join()
+                    self._finish(task)
+                self._update_bar()
+        finally:
+            for task in self.running:
+                self._kill(task)
+            self.bar.close()
+        if render_t0 is not None:
+            self.render.wall_s = time.perf_counter() - render_t0
+        if self.render.backend:
+            self.render.backend_description = rendermod.describe_backend(self.render.backend)
+
+    @staticmethod
+    def _kill(task: _Task) -> None:
+        h = task.handle
+        try:
+            if task.kind == "render":
+                h.kill()
+                h.wait(timeout=5)
+            else:
+                h.terminate()
+                h.join(timeout=5)
+                if h.exitcode is None:
+                    h.kill()
+                    h.join()
+        except Exception:  # already gone
+            pass
+

@@ -1,0 +1,44 @@
+"""The plant, controller and limits a comparison ran with, captured into :class:`RunSettings`.
+
+The episodes build their plant and controller from the same base scenario and the same
+model file, so one capture in the parent describes them all; the report prints it.
+"""
+
+from __future__ import annotations
+
+from workbench.compare.references import shown_path
+from workbench.compare.results import GainSettings, RunSettings
+from workbench.scenario import Scenario
+
+
+def _one_line(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+def capture_settings(base: Scenario) -> RunSettings:
+    """Load the plant and build the controller as an episode of ``base`` does; record their settings.
+
+    Never raises: what could not be captured is named in ``error``.
+    """
+    from workbench.control import make_controller
+    from workbench.paths import default_model_path
+    from workbench.plant.model import Plant, PlatformLimits
+
+    path = default_model_path()  # what Plant.load() reads when an episode gives no path
+    try:
+        plant = Plant.load(path, platform_limits=PlatformLimits(base.platform_force_N, base.platform_torque_Nm))
+    except Exception as exc:  # every episode failed on the same cause and says so in the table
+        return RunSettings(model_path=shown_path(path), error=f"plant: {_one_line(exc)}")
+    kw = dict(model_path=shown_path(path), timestep_s=plant.dt, total_mass_kg=plant.total_mass(),
+              arm_mass_kg=plant.arm_mass(), platform_force_N=plant.platform_limits.force_N,
+              platform_torque_Nm=plant.platform_limits.torque_Nm,
+              torque_limit=tuple(float(v) for v in plant.torque_limit),
+              speed_limit=tuple(float(v) for v in plant.speed_limit))
+    try:
+        ctrl = make_controller(plant, mode=base.mode)
+    except Exception as exc:  # the episodes report their own failure; the settings say what was loaded
+        return RunSettings(**kw, error=f"controller: {_one_line(exc)}")
+    g = ctrl.gains
+    return RunSettings(**kw, controller=type(ctrl).__name__, mode=ctrl.mode,
+                       gains=GainSettings(float(g.omega1), float(g.omega2), float(g.zeta)),
+                       cond_limit=float(ctrl.cond_limit))

@@ -1,0 +1,70 @@
+"""The report's pages in order, and the PDF written atomically."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.figure import Figure
+
+from workbench.io import atomic_path
+from workbench.report.analysis import analysis_page
+from workbench.report.figures import figure_set
+from workbench.report.filmstrip import filmstrip_pages
+from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, footer, frames_ok
+from workbench.report.headline import bars_page
+from workbench.report.overlays import overlay_page
+from workbench.report.tables import table_page_count, table_pages
+from workbench.report.title import title_page
+from workbench.report.training import page_title, training_page
+
+if TYPE_CHECKING:
+    from workbench.compare.results import CompareResult
+
+FIGURE_SET = ("Platform swing", "Task-1 behaviour", "Manipulator joints", "Commanded q5_ref, q7_ref")
+
+
+def page_plan(result: CompareResult) -> list[str]:
+    """The titles of the report's pages, in order (what :func:`build_report` draws)."""
+    ref_pages = len(chunks(range(len(result.references)), MAX_COLUMNS))
+    plan = ["Swing-up comparison"]
+    plan += ["Comparison table"] * table_page_count(result)
+    plan += ["Headline: amplitude, task-1 error, thrust"]
+    plan += [f"Overlays, q2(0) = {fmt_q2(q)} rad" for q in result.config.q2_0]
+    for title in FIGURE_SET:
+        plan += [title] * ref_pages
+    plan += [page_title(r) for r in result.references if r.training_curve is not None]
+    film = result.filmstrip_episodes()
+    plan += ["Filmstrip"] * (len(chunks(film, MAX_COLUMNS)) if frames_ok(result) else 1)
+    plan.append("Linearised analysis")
+    return plan
+
+
+def build_pages(result: CompareResult) -> list[Figure]:
+    """Every page of the report as matplotlib figures (in :func:`page_plan`'s order)."""
+    pages = [title_page(result)]
+    pages += table_pages(result)
+    pages.append(bars_page(result))
+    pages += [overlay_page(result, q) for q in result.config.q2_0]
+    pages += figure_set(result)
+    pages += [training_page(r) for r in result.references if r.training_curve is not None]
+    pages += filmstrip_pages(result)
+    pages.append(analysis_page(result))
+    return pages
+
+
+def build_report(result: CompareResult, path: str | Path) -> int:
+    """Write the PDF at ``path`` atomically; returns the number of pages."""
+    import datetime as dt
+
+    with atomic_path(path) as tmp:
+        with PdfPages(tmp, metadata={"Title": "Swing-up comparison", "Author": "swing-up workbench",
+                                     "Subject": ", ".join(r.name for r in result.references),
+                                     "CreationDate": dt.datetime.now(dt.UTC)}) as pdf:
+            n = 0
+            for fig in build_pages(result):
+                n += 1
+                footer(fig, result, n)
+                pdf.savefig(fig)
+    return n

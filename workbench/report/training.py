@@ -1,0 +1,76 @@
+"""A training-curve page for each reference that declares one (the paper's SAC training figure).
+
+The comparison read the curve and its ``metadata.json`` (:class:`~workbench.compare.results.TrainingCurve`);
+this page only draws them.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from typing import TYPE_CHECKING
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from workbench.report.format import MONO, PALETTE, new_page
+
+if TYPE_CHECKING:
+    from workbench.compare.results import ReferenceInfo, TrainingCurve
+
+METADATA_LINES = 18
+
+
+def page_title(ref: ReferenceInfo) -> str:
+    return f"{ref.name}: mean episodic reward during training"
+
+
+def metadata_lines(curve: TrainingCurve) -> list[str]:
+    """The metadata's scalar entries (and short lists and tables), ``key: value`` each."""
+    if curve.metadata_error:
+        return [curve.metadata_error]
+    lines = []
+    for k, v in (curve.metadata or {}).items():
+        if isinstance(v, (str, int, float, bool)) or (isinstance(v, (dict, list)) and len(str(v)) < 110):
+            lines.append(f"{k}: {v}")
+    return lines[:METADATA_LINES]
+
+
+def training_page(ref: ReferenceInfo) -> Figure:
+    curve = ref.training_curve
+    assert curve is not None
+    fig = new_page(page_title(ref), f"The reference's training (the paper's figure of the agent's training), "
+                   f"from {curve.source}.")
+    if curve.missing:
+        fig.text(0.5, 0.5, f"No training curve: {curve.source} does not exist\n"
+                 "(the policy was not trained here, or its curve was not shipped).",
+                 ha="center", va="center", fontsize=12, color="0.3")
+        return fig
+    if curve.columns is None:
+        fig.text(0.5, 0.5, f"The training curve could not be read: {curve.error}", ha="center", va="center",
+                 fontsize=12, color="0.3")
+        return fig
+    c = curve.columns
+    ax = fig.add_axes((0.08, 0.1, 0.6, 0.74))
+    ax.plot(c["timesteps"], c["mean_episode_reward"], color=PALETTE[0], lw=1.4, marker=".", ms=3)
+    ax.set_xlabel("timesteps", fontsize=9)
+    ax.set_ylabel("mean episodic reward", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.tick_params(labelsize=8)
+    top = ax.secondary_xaxis("top", functions=(
+        lambda x: np.interp(x, c["timesteps"], c["episodes"]),
+        lambda e: np.interp(e, c["episodes"], c["timesteps"])))
+    top.set_xlabel("episodes", fontsize=9)
+    top.tick_params(labelsize=8)
+    info = [f"points         {len(c['timesteps'])}",
+            f"timesteps      {c['timesteps'][-1]:.0f}",
+            f"episodes       {c['episodes'][-1]:.0f}",
+            f"wall time      {c['wall_s'][-1] / 60:.1f} min",
+            f"final reward   {c['mean_episode_reward'][-1]:.4g}",
+            f"best reward    {np.max(c['mean_episode_reward']):.4g}", ""]
+    meta = metadata_lines(curve)
+    if meta:
+        info.append("metadata")
+        for line in meta:
+            info += textwrap.wrap(line, 44, subsequent_indent="  ")
+    fig.text(0.72, 0.84, "\n".join(info), family=MONO, fontsize=7.5, va="top", linespacing=1.4)
+    return fig
