@@ -57,10 +57,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _watch(viewer_mod: ModuleType | Any, scenario: Any, ref: Any, name: str, speed: float) -> int:
-    """Drive the closed loop at ``speed`` x real time while the viewer shows ``plant.data``."""
-    from workbench.control import SingularJacobian
-    from workbench.plant.model import Q5, Q7
-    from workbench.references import ReferenceLimiter, check_protocol, normalise
+    """Drive the closed loop at ``speed`` x real time while the viewer shows ``plant.data``.
+
+    The steps go through the episode's own stepper (:meth:`ClosedLoop.advance`: shaping,
+    divergence and singularity checks), one viewer frame's worth at a time.
+    """
+    from workbench.references.protocol import check_protocol, normalise
     from workbench.sim.runner import Episode
 
     check_protocol(ref, name)
@@ -72,40 +74,28 @@ def _watch(viewer_mod: ModuleType | Any, scenario: Any, ref: Any, name: str, spe
     ref.reset(scenario)
     rate_hz = getattr(ref, "rate_hz", None)
     hold = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz else 1
-    limiter = ReferenceLimiter(scenario, dt, plant.data.qpos[[Q5, Q7]])
     per_sync = max(1, int(round(SYNC_S * speed / dt)))
+
+    def resample(k: int) -> Any:
+        q, qdot = loop.state()
+        return normalise(ref(k * dt, q, qdot), name)
+
     try:
         viewer = viewer_mod.launch_passive(plant.model, plant.data)
     except Exception as exc:
         sys.stderr.write(f"workbench view: the MuJoCo viewer cannot open a window: {exc}\n")
         return 1
-    status = "ok"
-    sample = None
     with viewer:
         wall0 = time.perf_counter()
-        k = 0
-        while viewer.is_running() and k < n and status == "ok":
+        while viewer.is_running() and loop.k < n and loop.status == "ok":
             with viewer.lock():
-                for _ in range(per_sync):
-                    if k >= n:
-                        break
-                    if loop.diverged():
-                        status = f"diverged at t = {k * dt:.3f} s"
-                        break
-                    q, qdot = loop.state()
-                    if k % hold == 0:
-                        sample = normalise(ref(k * dt, q, qdot), name)
-                    try:
-                        loop.step(limiter.step(sample))
-                    except SingularJacobian as exc:
-                        status = f"singular ({exc}) at t = {k * dt:.3f} s"
-                        break
-                    k += 1
+                loop.advance(min(per_sync, n - loop.k), resample=resample, hold=hold)
             viewer.sync()
-            lag = k * dt / speed - (time.perf_counter() - wall0)
+            lag = loop.k * dt / speed - (time.perf_counter() - wall0)
             if lag > 0:
                 time.sleep(lag)
-        print(f"{name}: {status}; {k * dt:.2f} s simulated; close the window to exit")
+        status = loop.status if loop.status == "ok" else f"{loop.status} ({loop.reason})"
+        print(f"{name}: {status}; {loop.k * dt:.2f} s simulated; close the window to exit")
         while viewer.is_running():
             time.sleep(0.05)
-    return 0 if status == "ok" else 1
+    return 0 if loop.status == "ok" else 1

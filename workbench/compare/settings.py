@@ -29,7 +29,7 @@ def capture_settings(base: Scenario) -> RunSettings:
         plant = Plant.load(path, platform_limits=PlatformLimits(base.platform_force_N, base.platform_torque_Nm))
     except Exception as exc:  # every episode failed on the same cause and says so in the table
         return RunSettings(model_path=shown_path(path), error=f"plant: {_one_line(exc)}")
-    kw = dict(model_path=shown_path(path), timestep_s=plant.dt, total_mass_kg=plant.total_mass(),
+    kw = dict(model_path=shown_path(plant.path or path), timestep_s=plant.dt, total_mass_kg=plant.total_mass(),
               arm_mass_kg=plant.arm_mass(), platform_force_N=plant.platform_limits.force_N,
               platform_torque_Nm=plant.platform_limits.torque_Nm,
               torque_limit=tuple(float(v) for v in plant.torque_limit),

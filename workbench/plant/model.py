@@ -3,7 +3,7 @@
 Physics quantities have one home, this module.  Everything that depends on the MuJoCo
 version (MuJoCo 4 removed ``MjData.qM``; ``mj_fullM`` is the call) is wrapped here.
 
-Conventions (``../shared/spec/plant.md``): generalised coordinates in the paper's order
+Conventions (``docs/plant.md``): generalised coordinates in the paper's order
 ``q = (q1, ..., q10)``; ``q1..q3`` the suspension hinges about z, y, x; ``q4..q10`` Kinova
 joint_1..joint_7.  Index constants ``Q1..Q10`` are 0-based positions in ``q``.
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -48,6 +49,7 @@ class Plant:
 
     model: mujoco.MjModel
     platform_limits: PlatformLimits = field(default_factory=PlatformLimits)
+    path: Path | None = None  # the MJCF file it was loaded from (None: built in memory)
 
     def __post_init__(self) -> None:
         m = self.model
@@ -74,8 +76,9 @@ class Plant:
     def load(cls, path: str | os.PathLike | None = None,
              platform_limits: PlatformLimits | None = None) -> Plant:
         """Load the MJCF (default: ``models/sam.xml``)."""
-        model = mujoco.MjModel.from_xml_path(str(path or default_model_path()))
-        return cls(model, platform_limits or PlatformLimits())
+        path = Path(path or default_model_path())
+        model = mujoco.MjModel.from_xml_path(str(path))
+        return cls(model, platform_limits or PlatformLimits(), path)
 
     @property
     def dt(self) -> float:
