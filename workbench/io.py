@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from workbench.errors import UsageError
+
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -55,3 +57,54 @@ def dumps(obj: Any) -> str:
 
 def atomic_write_json(path: str | Path, obj: Any) -> None:
     atomic_write_text(path, dumps(obj))
+
+
+# ---------------------------------------------------------------------- checking outputs up front
+def _writable_dir(d: Path) -> bool:
+    return os.access(d, os.W_OK | os.X_OK)
+
+
+def check_output_file(path: str | Path | None, option: str) -> Path | None:
+    """Refuse, before any work, an output file the run could not write (one line, exit 2).
+
+    ``path`` must not be empty, not be an existing folder, and its folder must exist and be
+    writable; an existing file is replaced (atomically) only at the end.  ``None`` passes.
+    """
+    if path is None:
+        return None
+    text = str(path)
+    if not text.strip():
+        raise UsageError(f"{option} '': expected a file path")
+    p = Path(text)
+    if p.is_dir():
+        raise UsageError(f"{option} {text!r} is a folder: expected a file path")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{option} {text!r}: folder {str(parent)!r} does not exist")
+    if not _writable_dir(parent) or (p.exists() and not os.access(p, os.W_OK)):
+        raise UsageError(f"{option} {text!r}: not writable")
+    return p
+
+
+def check_output_dir(path: str | Path, option: str) -> Path:
+    """Refuse, before any work, an output folder the run could not write (one line, exit 2).
+
+    The folder may be missing (it is created, with its parents, when the outputs are
+    installed) but not be a file, and the nearest existing folder above it must be writable.
+    """
+    text = str(path)
+    if not text.strip():
+        raise UsageError(f"{option} '': expected a folder path")
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{option} {text!r} is a file: expected a folder")
+    probe = p
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise UsageError(f"{option} {text!r}: {str(probe)!r} is a file, so the folder cannot be made")
+    if not _writable_dir(probe):
+        raise UsageError(f"{option} {text!r}: {str(probe)!r} is not writable")
+    return p
