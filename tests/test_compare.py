@@ -217,13 +217,16 @@ def test_csv_is_the_json_flattened(small) -> None:
 # ------------------------------------------------------------------------------ the metrics' schema
 #: one episode's metrics as ``workbench simulate`` writes them: keys and nesting (the spec of metrics.json)
 CORE_SCHEMA = {
-    "reference": None, "scenario": {"q2_0": None, "duration_s": None, "mode": None, "limits": None},
+    "reference": None, "scenario": {"q2_0": None, "duration_s": None, "mode": None, "limits": None, "ref_min": None,
+                                    "ref_max": None, "rate_limit": None, "seed": None, "platform_force_N": None,
+                                    "platform_torque_Nm": None},
     "status": None, "reason": None, "peak_q2_rad": None, "q2_at_end_rad": None, "energy_gain_J": None,
     "task1": {"y_e_max_mm": None, "y_e_rms_mm": None, "orientation_max_mrad": None, "orientation_rms_mrad": None,
               "yaw_max_mrad": None, "yaw_rms_mrad": None},
     "thrust": {"Fx_rms_N": None, "Fx_peak_N": None, "Fy_rms_N": None, "Fy_peak_N": None, "tau_z_rms_Nm": None,
                "tau_z_peak_Nm": None, "impulse_Ns": None},
-    "limits": {"torque_peak_ratio": None, "speed_peak_ratio": None, "saturated_fraction": None},
+    "limits": {"torque_peak_ratio": None, "speed_peak_ratio": None, "saturated_fraction": None,
+               "wrench_saturated_fraction": None, "any_saturated_fraction": None},
     "wall_s": None, "real_time_factor": None,
 }
 #: ... and as a comparison writes them (metrics.json of ``workbench compare``)
@@ -231,12 +234,15 @@ COMPARED_SCHEMA = CORE_SCHEMA | {"time_to_reach": {"amplitude_rad": None, "t_s":
                                  "reference_spec": None, "trace": None}
 #: the header of metrics.csv, in order
 CSV_COLUMNS = [
-    "reference", "scenario.q2_0", "scenario.duration_s", "scenario.mode", "scenario.limits", "status", "reason",
+    "reference", "scenario.q2_0", "scenario.duration_s", "scenario.mode", "scenario.limits", "scenario.ref_min",
+    "scenario.ref_max", "scenario.rate_limit", "scenario.seed", "scenario.platform_force_N",
+    "scenario.platform_torque_Nm", "status", "reason",
     "peak_q2_rad", "q2_at_end_rad", "energy_gain_J", "task1.y_e_max_mm", "task1.y_e_rms_mm",
     "task1.orientation_max_mrad", "task1.orientation_rms_mrad", "task1.yaw_max_mrad", "task1.yaw_rms_mrad",
     "thrust.Fx_rms_N", "thrust.Fx_peak_N", "thrust.Fy_rms_N", "thrust.Fy_peak_N", "thrust.tau_z_rms_Nm",
     "thrust.tau_z_peak_Nm", "thrust.impulse_Ns", "limits.torque_peak_ratio", "limits.speed_peak_ratio",
-    "limits.saturated_fraction", "wall_s", "real_time_factor", "time_to_reach.amplitude_rad", "time_to_reach.t_s",
+    "limits.saturated_fraction", "limits.wrench_saturated_fraction", "limits.any_saturated_fraction", "wall_s",
+    "real_time_factor", "time_to_reach.amplitude_rad", "time_to_reach.t_s",
     "optimality_gap", "reference_spec", "trace",
 ]
 
@@ -279,10 +285,9 @@ def test_a_failed_episode_has_every_key_and_no_number() -> None:
 
     m = EpisodeMetrics.failed("boom", Scenario(q2_0=0.1), "crashed", "killed by signal SIGSEGV", 0.32)
     assert schema(m.to_dict()) == COMPARED_SCHEMA
-    numbers = [v for k, v in m.flat().items() if isinstance(v, float) and k not in ("wall_s", "scenario.q2_0",
-                                                                                    "scenario.duration_s",
-                                                                                    "time_to_reach.amplitude_rad")]
-    assert len(numbers) == 21 and all(math.isnan(v) for v in numbers)
+    numbers = [v for k, v in m.flat().items() if isinstance(v, float) and not k.startswith("scenario.")
+               and k not in ("wall_s", "time_to_reach.amplitude_rad")]
+    assert len(numbers) == 23 and all(math.isnan(v) for v in numbers)
     assert (m.status, m.reason, m.time_to_reach.amplitude_rad) == ("crashed", "killed by signal SIGSEGV", 0.32)
 
 
@@ -387,7 +392,9 @@ def test_failing_references_are_marked_and_the_others_complete(tmp_path) -> None
     assert m["Boom"]["status"] == "failed" and "boom after 0.2 s" in m["Boom"]["reason"]
     assert m["Crash"]["status"] == "crashed" and "SIGSEGV" in m["Crash"]["reason"]
     assert m["no_such_reference"]["status"] == "failed" and "unknown reference" in m["no_such_reference"]["reason"]
-    for name in ("Boom", "Crash", "no_such_reference"):
+    # a reference that raises mid-episode keeps its trace up to the failure (as a diverged one does)
+    assert m["Boom"]["trace"] is not None and m["Boom"]["peak_q2_rad"] >= 0.1
+    for name in ("Crash", "no_such_reference"):  # no trace: every number is missing
         assert m[name]["peak_q2_rad"] is None and m[name]["trace"] is None
         assert m[name]["thrust"]["impulse_Ns"] is None
     from workbench.report import page_plan

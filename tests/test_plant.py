@@ -127,3 +127,86 @@ def test_swing_axis_is_the_passive_pendulum(plant: Plant, controller, episode: E
     tol = 1e-3 * np.abs(work).sum()
     assert abs(work.sum()) > 100 * tol
     assert np.abs((tr.energy[1:] - tr.energy[0]) - np.cumsum(work)).max() < tol
+
+
+# ------------------------------------------------------------------------------ the model, checked on load
+def _edited(tmp_path, *edits: tuple[str, str]):
+    """A copy of the shipped model with each ``(old, new)`` replacement made once."""
+    from workbench.plant.model import default_model_path
+
+    text = default_model_path().read_text()
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    path = tmp_path / "sam.xml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('<motor name="m10" joint="q10" forcerange="-9 9"/>', "", "has 9 actuators (missing m10)"),
+    ('<motor name="m5" joint="q5"', '<motor name="m5" joint="q6"', "actuator 'm5' drives joint 'q6', expected 'q5'"),
+    ('<motor name="m4" joint="q4" forcerange="-39 39"/>\n    <motor name="m5" joint="q5" forcerange="-39 39"/>',
+     '<motor name="m5" joint="q5" forcerange="-39 39"/>\n    <motor name="m4" joint="q4" forcerange="-39 39"/>',
+     "in another order"),
+    ('gear="0 0 0 0 0 1"', 'gear="0 0 1 0 0 0"', "actuator 'tau_z' has gear (0, 0, 1, 0, 0, 0)"),
+    ('<general name="F_x" site="platform_site"', '<general name="F_x" site="end_effector"',
+     "'F_x' does not act on site 'platform_site'"),
+    ('<motor name="m6" joint="q6" forcerange="-39 39"/>', '<motor name="m6" joint="q6" forcerange="-30 30"/>',
+     "'m6' has force range [-30, 30] N m, expected [-39, 39]"),
+    ('<general name="F_y" site="platform_site" gear="0 1 0 0 0 0" forcerange="-20 20"/>',
+     '<general name="F_y" site="platform_site" gear="0 1 0 0 0 0" forcerange="-20 20" ctrlrange="-5 5"/>',
+     "'F_y' has ctrlrange [-5, 5]"),
+    ('<general name="F_x" site="platform_site" gear="1 0 0 0 0 0" forcerange="-20 20"/>',
+     '<general name="F_x" site="platform_site" gear="1 0 0 0 0 0" forcerange="-20 20" dyntype="filter" '
+     'dynprm="0.1"/>', "'F_x' is not a plain force actuator"),
+    ('<joint name="q3" type="hinge" axis="1 0 0"/>', '<joint name="q3" type="hinge" axis="0 0 1"/>',
+     "joint 'q3' turns about (0, 0, 1), expected (1, 0, 0)"),
+    ('<joint name="q7" type="hinge" axis="0 0 1"', '<joint name="q7" type="hinge" axis="0 1 0"',
+     "joint 'q7' turns about (0, 1, 0)"),
+    ('<joint name="q1" type="hinge" axis="0 0 1"/>', '<joint name="yaw" type="hinge" axis="0 0 1"/>',
+     "joint 1 is named 'yaw', expected 'q1'"),
+    ('<site name="platform_site" pos="0 0 0" size="0.02"/>', '', "'platform_site' not found"),  # MuJoCo's words
+    ([('<site name="end_effector" pos="0 0 -0.061525" size="0.012" rgba="1 0.2 0.2 1"/>', ""),
+      ('<site name="platform_site" pos="0 0 0" size="0.02"/>',
+       '<site name="platform_site" pos="0 0 0" size="0.02"/><site name="end_effector"/>')], None,
+     "site 'end_effector' is on body 'platform', expected 'bracelet_link'"),  # several edits
+    ('<key name="home"', '<key name="rest"', "no keyframe 'home'"),
+])
+def test_a_model_with_the_wrong_structure_is_refused(tmp_path, monkeypatch, old, new, message) -> None:
+    from workbench.errors import UsageError
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs what it warns of at compile time to MUJOCO_LOG.TXT here
+
+    path = _edited(tmp_path, *(old if isinstance(old, list) else [(old, new)]))
+    with pytest.raises(UsageError) as info:
+        Plant.load(path)
+    msg = str(info.value)
+    assert message in msg and str(path) in msg and "\n" not in msg
+
+
+def test_the_shipped_model_and_its_documented_values_agree(plant: Plant) -> None:
+    from workbench.plant.documented import compare_documented
+
+    rows = compare_documented(plant)
+    assert len(rows) >= 12 and all(r.ok for r in rows), [r.line() for r in rows if not r.ok]
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ('mass="0.3" diaginertia', 'mass="3.0" diaginertia', "cable_mass_kg"),
+    ('<body name="platform" pos="0 0 -1.0">', '<body name="platform" pos="0 0 -1.2">', "cable_length_m"),
+    ('mass="4.0" diaginertia="0.0646 0.0646 0.0682"', 'mass="4.0" diaginertia="0.0646 0.0646 0.0782"',
+     "platform_inertia_kgm2"),
+    ('<joint name="q7" type="hinge" axis="0 0 1" range="-2.57 2.57"/>',
+     '<joint name="q7" type="hinge" axis="0 0 1" range="-2.0 2.0"/>', "joint_ranges_rad"),
+    ('<inertial pos="0.000281 0.011402 -0.029798" mass="0.5"', '<inertial pos="0.000281 0.011402 -0.029798" mass="0.6"',
+     "link_masses_kg"),
+])
+def test_a_model_off_its_documented_values_is_reported(tmp_path, monkeypatch, old, new, key) -> None:
+    from workbench.plant.documented import compare_documented
+
+    monkeypatch.chdir(tmp_path)
+
+    bad = {r.key: r for r in compare_documented(Plant.load(_edited(tmp_path, (old, new)))) if not r.ok}
+    assert key in bad, sorted(bad)
+    assert "documented" in bad[key].line() and "%" in bad[key].line()

@@ -1,5 +1,7 @@
 """The Reference protocol, the limiter and the registry."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -93,3 +95,50 @@ def test_scenario_validation(tmp_path) -> None:
     f.write_text("q2_0 = 0.05\nbogus = 1\n")
     with pytest.raises(ScenarioError, match="bogus"):
         Scenario.from_toml(f)
+
+
+@pytest.mark.parametrize("options, words", [
+    ({"frequency_hz": -1}, ["'sine'", "frequency_hz = -1"]),
+    ({"frequency_hz": float("nan")}, ["frequency_hz = nan"]),
+    ({"frequency_hz": "abc"}, ["frequency_hz = 'abc'", "not a number"]),
+    ({"phase_rad": float("nan")}, ["phase_rad = nan"]),
+    ({"phase_rad": float("inf")}, ["phase_rad = inf"]),
+    ({"amplitude_rad": 3}, ["amplitude_rad = 3"]),
+    ({"freq": 1.0}, ["no option 'freq'", "did you mean 'frequency_hz'"]),
+])
+def test_reference_options_are_refused_by_name(options, words) -> None:
+    with pytest.raises(ReferenceProtocolError) as info:
+        make("sine", **options)
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_a_constructor_error_of_any_reference_names_it(tmp_path) -> None:
+    f = tmp_path / "picky.py"
+    f.write_text("class Picky:\n    def __init__(self, gain=1.0):\n"
+                 "        if not gain > 0:\n            raise ValueError(f'gain = {gain!r}: must be > 0')\n"
+                 "    def reset(self, scenario):\n        pass\n"
+                 "    def __call__(self, t, q, qdot):\n        return 0.0, 0.0\n")
+    with pytest.raises(ReferenceProtocolError, match=r"Picky.*gain = -2: must be > 0"):
+        make(f"{f}:Picky", gain=-2)
+    with pytest.raises(ReferenceProtocolError, match="did you mean 'hold'"):
+        make("hodl")
+    assert Sine(0.5, 0.3).w == pytest.approx(math.pi)
+
+
+@pytest.mark.parametrize("content, word", [
+    (b"[scenario]\nq2_0 = 0.05\n[other]\nq2_0 = 0.2\n", "unknown top-level key 'other'"),
+    (b"duration_s = 2.0\n[scenario]\nq2_0 = 0.05\n", "'duration_s' (a scenario key: move it into [scenario])"),
+    (b"[senario]\nq2_0 = 0.05\n", "unknown table [senario] (did you mean 'scenario'?)"),
+    (b"[scenario]\nduraton_s = 2.0\n", "unknown scenario key 'duraton_s' (did you mean 'duration_s'?)"),
+    (b"scenario = 'x'\n", "scenario = 'x': expected a [scenario] table"),
+    (b"mode = 'pasive'\n", "mode = 'pasive' (did you mean 'passive'?)"),
+    (b"q2_0 = 0.1\n\xff\xfe\n", "is not UTF-8 text"),
+])
+def test_scenario_files_are_read_strictly(tmp_path, content, word) -> None:
+    f = tmp_path / "s.toml"
+    f.write_bytes(content)
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_toml(f)
+    assert word in str(info.value) and str(f) in str(info.value)
+    with pytest.raises(ScenarioError, match="is a folder"):
+        Scenario.from_toml(tmp_path)

@@ -1,7 +1,10 @@
 """SAC: policy save/load, the training machinery (curve, metadata, checkpoints, resume), the reference, the CLI."""
 
 import csv
+import hashlib
 import json
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -90,18 +93,19 @@ def test_training_machinery(tmp_path: Path) -> None:
     assert not res.interrupted and res.timesteps == 100
     episode_steps = round(0.2 * RATE)
     assert res.episodes == 100 // episode_steps
-    cols, rows = _rows(out / "reward_curve.csv")
+    # the whole run's record lies beside its checkpoint
+    cols, rows = _rows(run / "reward_curve.csv")
     assert cols == list(CURVE_COLUMNS)
     assert len(rows) == res.episodes
     assert [int(r["episodes"]) for r in rows] == list(range(1, res.episodes + 1))
     assert all(int(r["timesteps"]) == episode_steps * int(r["episodes"]) for r in rows)
     walls = [float(r["wall_s"]) for r in rows]
     assert walls == sorted(walls) and walls[0] > 0
-    ecols, erows = _rows(out / "eval.csv")
+    ecols, erows = _rows(run / "eval.csv")
     assert ecols == list(EVAL_COLUMNS)
     assert {float(r["q2_0"]) for r in erows} == {0.1, 0.0}
     assert len(erows) == 2 * 3  # at steps 40, 80 and the final 100
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = json.loads((run / "metadata.json").read_text())
     for key in ("steps", "episodes", "wall_s", "machine", "packages", "config", "reward", "env", "policy"):
         assert key in meta
     assert meta["steps"] == 100 and meta["episodes"] == res.episodes and meta["reward"] == "energy"
@@ -123,17 +127,24 @@ def test_training_machinery(tmp_path: Path) -> None:
         return worst if ok else worst - 1.0
 
     assert best["score"] == pytest.approx(max(score(v) for v in groups.values()), rel=1e-5)
+    # the set in --out: that policy, with the record of the training up to its evaluation
+    set_meta = json.loads((out / "metadata.json").read_text())
+    assert set_meta["policy"]["best"] == best and set_meta["steps"] == best["timesteps"]
+    assert set_meta["policy"]["sha256"] == hashlib.sha256((out / "policy.zip").read_bytes()).hexdigest()
+    assert _rows(out / "reward_curve.csv")[1] == [r for r in rows if int(r["timesteps"]) <= best["timesteps"]]
+    assert _rows(out / "eval.csv")[1] == [r for r in erows if int(r["timesteps"]) <= best["timesteps"]]
     ref = SACReference(out / "policy.zip")
     assert ref.rate_hz == RATE  # read from the metadata beside it
 
     # resume raises the total; the curve continues
     res2 = train(SACConfig(total_timesteps=140, **TINY), out, run, resume=True, progress=False, log=lambda s: None)
     assert res2.timesteps == 140 and res2.episodes == 140 // episode_steps
-    _, rows2 = _rows(out / "reward_curve.csv")
+    _, rows2 = _rows(run / "reward_curve.csv")
     assert rows2[:len(rows)] == rows and len(rows2) == res2.episodes
-    meta2 = json.loads((out / "metadata.json").read_text())
+    meta2 = json.loads((run / "metadata.json").read_text())
     assert len(meta2["sessions"]) == 2 and meta2["wall_s"] > meta["wall_s"]
     assert meta2["gradient_steps"] == 140 - 20
+    assert meta2["run_id"] == meta["run_id"]
 
 
 def test_interrupt_saves_and_resume_finishes(tmp_path: Path) -> None:
@@ -148,10 +159,10 @@ def test_interrupt_saves_and_resume_finishes(tmp_path: Path) -> None:
     assert res.interrupted and res.timesteps == 55
     state = json.loads((run / "last_state.json").read_text())
     assert state["timesteps"] == 55
-    assert json.loads((out / "metadata.json").read_text())["interrupted"] is True
+    assert json.loads((run / "metadata.json").read_text())["interrupted"] is True
     res2 = train(cfg, out, run, resume=True, progress=False, log=lambda s: None)
     assert not res2.interrupted and res2.timesteps == 80
-    assert json.loads((out / "metadata.json").read_text())["steps"] == 80
+    assert json.loads((run / "metadata.json").read_text())["steps"] == 80
 
 
 def test_cli_train_refuses_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -216,6 +227,191 @@ def test_wall_time_limit_stops_training(tmp_path: Path) -> None:
     cfg = SACConfig(total_timesteps=1_000_000, max_wall_s=3.0, **TINY)
     res = train(cfg, tmp_path / "o", tmp_path / "r", progress=False, log=lambda s: None)
     assert not res.interrupted and 0 < res.timesteps < 1_000_000
-    meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
+    meta = json.loads((tmp_path / "r" / "metadata.json").read_text())
     assert meta["stopped_by"] == "max_wall_s" and meta["steps"] == res.timesteps
     assert meta["wall_s"] >= 3.0
+
+
+# ---------------------------------------------------------------------- the output set (policy, metadata, curve, eval)
+SET_FILES = ("policy.zip", "metadata.json", "reward_curve.csv", "eval.csv")
+CLI_TINY = ["--learning-starts", "10", "--net", "8,8", "--agent-rate", "50", "--duration", "0.2", "--batch-size", "8",
+            "--buffer-size", "100", "--eval-q2-0", "0.1", "--eval-every", "20", "--no-progress"]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+def _set_bytes(folder: Path) -> dict[str, bytes]:
+    return {name: (folder / name).read_bytes() for name in SET_FILES}
+
+
+def _set_recorded_score(folder: Path, score: float) -> None:
+    """Pretend the set in ``folder`` was selected with ``score`` (an unbeatable or a hopeless one)."""
+    path = folder / "metadata.json"
+    meta = json.loads(path.read_text())
+    meta["policy"]["best"]["score"] = score
+    path.write_text(json.dumps(meta))
+
+
+def test_interrupt_before_an_evaluation_leaves_the_set_alone(tmp_path: Path) -> None:
+    """Stopped before its first evaluation, a run at another agent rate changes none of the four files."""
+    out = tmp_path / "out"
+    train(SACConfig(total_timesteps=40, **TINY), out, tmp_path / "r1", progress=False, log=_quiet)
+    before = _set_bytes(out)
+
+    def stop(step: int) -> None:
+        if step == 15:
+            raise KeyboardInterrupt
+
+    res = train(SACConfig(total_timesteps=400, **{**TINY, "agent_rate_hz": 2 * RATE}), out, tmp_path / "r2",
+                progress=False, log=_quiet, on_step=stop)
+    assert res.interrupted and res.timesteps == 15
+    assert _set_bytes(out) == before
+    assert SACReference(out / "policy.zip").rate_hz == RATE  # the old policy still runs at its own rate
+    assert res.written is None
+
+
+def test_set_is_replaced_only_by_a_better_evaluation(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    train(SACConfig(total_timesteps=40, **TINY), out, tmp_path / "r1", progress=False, log=_quiet)
+    _set_recorded_score(out, 10.0)  # no policy peaks at 10 rad
+    before = _set_bytes(out)
+    res = train(SACConfig(total_timesteps=80, **TINY), out, tmp_path / "r2", progress=False, log=_quiet)
+    assert _set_bytes(out) == before and res.written is None
+    assert res.baseline_score == 10.0
+    # a set that records a worse score is replaced, all four files together, by one consistent set
+    _set_recorded_score(out, -10.0)
+    before = _set_bytes(out)
+    res = train(SACConfig(total_timesteps=80, **TINY), out, tmp_path / "r3", progress=False, log=_quiet)
+    after = _set_bytes(out)
+    assert all(after[name] != before[name] for name in SET_FILES)
+    meta = json.loads(after["metadata.json"])
+    best = meta["policy"]["best"]
+    assert res.written is not None and res.written["step"] == best["timesteps"] and best["score"] > -10.0
+    assert meta["policy"]["sha256"] == hashlib.sha256(after["policy.zip"]).hexdigest()
+    assert meta["steps"] == best["timesteps"]  # the metadata describes the training that made this policy
+    _, evals = _rows(out / "eval.csv")
+    _, curve = _rows(out / "reward_curve.csv")
+    assert int(evals[-1]["timesteps"]) == best["timesteps"]
+    assert curve and int(curve[-1]["timesteps"]) <= best["timesteps"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging folder left behind
+
+
+def test_run_dir_inside_out_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    code = main(["train", "sac", "--steps", "30", *CLI_TINY, "--out", str(tmp_path / "o"),
+                 "--run-dir", str(tmp_path / "o" / "run")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--run-dir" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_never_replaces_the_shipped_set_unless_asked(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    import baselines.sac.training as training
+    from workbench.paths import SAC_DIR
+
+    default = training.DEFAULT_OUT.resolve()
+    assert default != SAC_DIR.resolve() and SAC_DIR.resolve() not in default.parents
+    shipped, run = tmp_path / "shipped", tmp_path / "run"
+    monkeypatch.setattr(training, "SHIPPED_DIR", shipped, raising=False)
+    monkeypatch.setattr(training, "DEFAULT_OUT", tmp_path / "default")
+    assert main(["train", "sac", "--steps", "20", *CLI_TINY, "--out", str(shipped), "--run-dir", str(run),
+                 "--replace-shipped"]) == 0
+    capsys.readouterr()
+    _set_recorded_score(shipped, -10.0)
+    before = _set_bytes(shipped)
+    code = main(["train", "sac", "--steps", "20", *CLI_TINY, "--out", str(shipped), "--run-dir", str(run)])
+    err = capsys.readouterr().err
+    assert code == 2 and "--replace-shipped" in err and len(err.strip().splitlines()) == 1
+    assert _set_bytes(shipped) == before
+    # the default output folder is not the shipped one
+    assert main(["train", "sac", "--steps", "20", *CLI_TINY, "--run-dir", str(run)]) == 0
+    assert _set_bytes(shipped) == before and (tmp_path / "default" / "policy.zip").is_file()
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("wrote ") and all(name in last for name in SET_FILES)
+    # asked explicitly, it replaces the shipped set, but only with a better one
+    _set_recorded_score(shipped, 10.0)
+    before = _set_bytes(shipped)
+    assert main(["train", "sac", "--steps", "20", *CLI_TINY, "--out", str(shipped), "--run-dir", str(run),
+                 "--replace-shipped"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert _set_bytes(shipped) == before
+    assert last.startswith("nothing written to ") and "10.000" in last
+
+
+def test_resume_refuses_fewer_steps_than_the_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    dirs = ["--out", str(tmp_path / "o"), "--run-dir", str(tmp_path / "r")]
+    assert main(["train", "sac", "--steps", "30", *CLI_TINY, *dirs]) == 0
+    capsys.readouterr()
+    code = main(["train", "sac", "--resume", "--steps", "20", "--no-progress", *dirs])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "--steps 20" in err and "30" in err
+    assert json.loads((tmp_path / "r" / "last_state.json").read_text())["timesteps"] == 30
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
+def test_cli_exit_code_names_the_signal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, signum: int,
+                                        code: int) -> None:
+    """Ctrl-C exits 130 and SIGTERM 143 (128 + the signal), each through training's own handling."""
+    import baselines.sac.training as training
+
+    real = training.train
+
+    def signalled(*args, **kwargs):
+        def stop(step: int) -> None:
+            if step == 15:
+                os.kill(os.getpid(), signum)
+
+        return real(*args, on_step=stop, **kwargs)
+
+    monkeypatch.setattr(training, "train", signalled)
+    dirs = ["--out", str(tmp_path / "o"), "--run-dir", str(tmp_path / "r")]
+    assert main(["train", "sac", "--steps", "400", *CLI_TINY, *dirs]) == code
+    assert json.loads((tmp_path / "r" / "last_state.json").read_text())["timesteps"] == 15
+
+
+def test_install_set_is_all_or_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from baselines.sac import policy_set
+
+    out = tmp_path / "set"
+    old = {name: f"old {name}".encode() for name in SET_FILES}
+    policy_set.install_set(out, old)
+    (out / "README").write_text("kept")  # not part of the set: carried over
+    new = {name: f"new {name}".encode() for name in SET_FILES}
+
+    def fail(a: Path, b: Path) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(policy_set, "_exchange", fail)
+    with pytest.raises(OSError):
+        policy_set.install_set(out, new)
+    assert _set_bytes(out) == old
+    monkeypatch.undo()
+    monkeypatch.setattr(policy_set, "_renameat2", lambda: None)  # the two-rename fallback
+    policy_set.install_set(out, new)
+    assert _set_bytes(out) == new and (out / "README").read_text() == "kept"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["set"]  # no staging or previous folder left
+    # a crash between the fallback's two renames: the next run puts the previous set back
+    (out).rename(tmp_path / ".set.previous")
+    assert policy_set.recover(out) and _set_bytes(out) == new
+
+
+def test_interrupt_during_the_swap_waits_for_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C while the set is being installed arrives after the swap: the set is whole and reported written."""
+    import baselines.sac.training as training
+
+    real = training.install_set
+
+    def interrupted_install(out_dir, files):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(out_dir, files)
+
+    monkeypatch.setattr(training, "install_set", interrupted_install)
+    out = tmp_path / "out"
+    res = train(SACConfig(total_timesteps=400, **TINY), out, tmp_path / "r", progress=False, log=_quiet)
+    assert res.interrupted and res.timesteps == TINY["eval_every"]
+    assert res.written is not None and res.written["step"] == TINY["eval_every"]
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["policy"]["sha256"] == hashlib.sha256((out / "policy.zip").read_bytes()).hexdigest()
+    assert SACReference(out / "policy.zip").rate_hz == RATE

@@ -61,7 +61,16 @@ def atomic_write_json(path: str | Path, obj: Any) -> None:
 
 # ---------------------------------------------------------------------- checking outputs up front
 def _writable_dir(d: Path) -> bool:
-    return os.access(d, os.W_OK | os.X_OK)
+    """Whether a file can be made in ``d``: tried, not guessed (``os.access`` says yes to root, even on /proc)."""
+    if not os.access(d, os.W_OK | os.X_OK):
+        return False
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".probe.", suffix=".tmp", dir=d)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(probe)
+    return True
 
 
 def check_output_file(path: str | Path | None, option: str) -> Path | None:

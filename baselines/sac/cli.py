@@ -72,8 +72,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("train", help="train a learned reference (SAC)",
                        description="Train stable-baselines3's SAC on workbench/SwingUp-v0 with a progress bar, "
-                       "periodic evaluation, checkpoints and resume (Ctrl-C saves a checkpoint). Writes "
-                       "policy.zip, reward_curve.csv, eval.csv and metadata.json to --out.")
+                       "periodic evaluation, checkpoints and resume (Ctrl-C or SIGTERM save a checkpoint; exit 130 or "
+                       "143). Writes the policy set (policy.zip, metadata.json, reward_curve.csv, eval.csv) to --out, "
+                       "the four files together and only when an evaluation beats the score the set there "
+                       "records; the last line says what was written.")
     p.add_argument("algorithm", choices=ALGORITHMS, help="the algorithm (sac)")
     p.add_argument("--reward", choices=REWARDS, default=D.reward,
                    help="paper: exp(-5|q2-1|); energy: that plus the rise of the swing's equivalent amplitude, "
@@ -132,22 +134,34 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=_int_range(1, 256, ""), default=D.threads,
                    help=f"torch threads (default {D.threads})")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
-                   help="policy, reward curve and metadata (default models/sac)")
+                   help="the policy set: policy.zip, metadata.json, reward_curve.csv, eval.csv, replaced together "
+                   "and only by a better evaluation (default runs/sac/policy)")
+    p.add_argument("--replace-shipped", action="store_true",
+                   help="allow --out models/sac, the shipped policy set (still only replaced by a better policy)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a set in --out whose score cannot be compared with this run's evaluation "
+                   "(other evaluation angles, scenario or plant) at the first evaluation")
     p.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
-                   help="checkpoints and replay buffer (default runs/sac)")
+                   help="checkpoints, replay buffer and the run's progress (default runs/sac)")
     p.add_argument("--resume", action="store_true",
                    help="continue from --run-dir's last checkpoint with its settings (--steps may raise the total, "
-                   "--max-wall replaces the wall-time limit)")
+                   "not lower it; --max-wall replaces the wall-time limit)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
+    import signal
+
     from baselines.sac.config import SACConfig
-    from baselines.sac.training import DEFAULT_OUT, DEFAULT_RUN_DIR, train
+    from baselines.sac.training import DEFAULT_OUT, DEFAULT_RUN_DIR, SET_FILES, checkpoint_total, train
     from workbench.errors import UsageError
 
-    steps = args.steps or (1 if args.resume else SACConfig.total_timesteps)
+    out = args.out or DEFAULT_OUT
+    run_dir = args.run_dir or DEFAULT_RUN_DIR
+    # with --resume and no --steps: the checkpoint's own total (a missing checkpoint is refused by train)
+    steps = args.steps or ((checkpoint_total(run_dir) or 1) if args.resume else SACConfig.total_timesteps)
     # SACConfig and the scenario refuse bad values with a UsageError (one line, exit 2)
     config = SACConfig(reward=args.reward, energy_weight=args.energy_weight,
                        task1_weight=args.task1_weight, agent_rate_hz=args.agent_rate,
@@ -161,18 +175,31 @@ def run(args: argparse.Namespace) -> int:
                        max_wall_s=args.max_wall, randomise_mass=args.rand_mass,
                        randomise_cable=args.rand_cable, noise_q=args.noise_q, noise_qdot=args.noise_qdot,
                        seed=args.seed, threads=args.threads)
-    out = args.out or DEFAULT_OUT
-    run_dir = args.run_dir or DEFAULT_RUN_DIR
     try:
-        result = train(config, out, run_dir, resume=args.resume, progress=not args.no_progress)
+        result = train(config, out, run_dir, resume=args.resume, progress=not args.no_progress,
+                       overwrite=args.overwrite, replace_shipped=args.replace_shipped)
     except FileNotFoundError as exc:
         raise UsageError(str(exc)) from None
+    best = (f"best evaluation score {result.best_score:.3f} (worst peak |q2| [rad], minus 1 if task 1 missed its "
+            "goals)" if result.best_score > -math.inf else "no evaluation yet")
     print(f"SAC ({result.metadata['reward']} reward): {result.timesteps} steps, {result.episodes} episodes, "
-          f"{result.wall_s:.0f} s wall; best evaluation score {result.best_score:.3f} "
-          "(worst peak |q2| [rad], minus 1 if task 1 missed its goals)")
-    print(f"  wrote {out / 'policy.zip'}, {out / 'reward_curve.csv'}, {out / 'metadata.json'}; "
-          f"checkpoint in {run_dir}")
+          f"{result.wall_s:.0f} s wall; {best}")
     if result.interrupted:
-        print(f"  interrupted: resume with `workbench train sac --resume --run-dir {run_dir} --out {out}`")
-        return 130
-    return 0
+        name = signal.Signals(result.signal or signal.SIGINT).name
+        print(f"  interrupted by {name}: resume with `workbench train sac --resume --run-dir {run_dir} --out {out}`")
+    # the last line: exactly what this command wrote
+    w = result.written
+    if w is not None:
+        replaced = (f"; it replaced a set that scored {w['replaced_score']:.3f}" if w["replaced_score"] is not None
+                    else "")
+        print(f"wrote {', '.join(SET_FILES)} to {out} (the policy of step {w['step']}, score {w['score']:.3f}"
+              f"{replaced}) and the checkpoint to {run_dir}")
+    else:
+        recorded = f"the {result.baseline_score:.3f} its set records" if result.baseline_score is not None else ""
+        if not result.session_scores:
+            why = "no evaluation this session" + (f"; it keeps {recorded}" if recorded else "")
+        else:
+            why = (f"no evaluation this session beat {recorded}; this session's best {max(result.session_scores):.3f}"
+                   if recorded else "no evaluation this session")
+        print(f"nothing written to {out} ({why}); the checkpoint written to {run_dir}")
+    return result.exit_code

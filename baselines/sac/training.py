@@ -1,15 +1,24 @@
 """Soft Actor-Critic (paper sections 4-5): training on ``workbench/SwingUp-v0`` and the SAC reference.
 
 * :func:`train` trains stable-baselines3's SAC with a progress bar, periodic deterministic
-  evaluation from several initial angles (the best policy is kept), periodic checkpoints with
-  the replay buffer, and resume after an interruption (Ctrl-C or SIGTERM save a checkpoint
-  first).  It writes, in the output folder (default ``models/sac``): ``policy.zip`` (the
-  policy, without optimiser state, loadable with ``SAC.load``), ``reward_curve.csv``
-  (``timesteps,episodes,wall_s,mean_episode_reward``, one row per episode, the mean over the
-  last ``curve_window`` episodes), ``eval.csv`` and ``metadata.json`` (steps, episodes, wall
-  time, machine, package versions, configuration, reward).  Checkpoints go to the run folder
-  (default ``runs/sac``).  Training stops at ``total_timesteps`` or, if set, after
-  ``max_wall_s`` seconds of wall time (summed over resumed sessions).
+  evaluation from several initial angles, periodic checkpoints with the replay buffer, and
+  resume after an interruption (Ctrl-C or SIGTERM save a checkpoint first).
+* The output folder (default ``runs/sac/policy``; the shipped ``models/sac`` only with
+  ``replace_shipped``) holds one *policy set*: ``policy.zip`` (the policy, without optimiser
+  state, loadable with ``SAC.load``), ``metadata.json`` (steps, episodes, wall time, machine,
+  package versions, configuration, reward, the policy's SHA-256 and the evaluation that
+  selected it), ``reward_curve.csv`` (``timesteps,episodes,wall_s,mean_episode_reward``, one
+  row per episode, the mean over the last ``curve_window`` episodes) and ``eval.csv``, all
+  describing the training up to that evaluation.  The set is replaced as a whole and
+  atomically (:mod:`baselines.sac.policy_set`), and only by an evaluation that scores better
+  than the set there records (when its evaluation is comparable: same angles, scenario and
+  plant; a set that cannot be ranked is refused unless ``overwrite``).  An interrupted run
+  that has not beaten it writes nothing there.
+* The run folder (default ``runs/sac``) holds the checkpoint (``last.zip``,
+  ``last_replay_buffer.pkl``, ``last_state.json``) and the whole run's progress:
+  ``reward_curve.csv`` and ``eval.csv`` as training goes, ``metadata.json`` at its end.
+  Training stops at ``total_timesteps`` or, if set, after ``max_wall_s`` seconds of wall time
+  (summed over resumed sessions).
 * :class:`SACReference` loads a saved policy and acts through the Reference protocol at the
   agent rate it was trained at.
 """
@@ -24,8 +33,9 @@ import os
 import signal
 import threading
 import time
+import uuid
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -33,15 +43,29 @@ from typing import Any
 import numpy as np
 
 from baselines.sac.config import SACConfig
+from baselines.sac.policy_set import (
+    SET_FILES,
+    incomparable,
+    install_set,
+    read_metadata,
+    recorded_score,
+    recover,
+    sha256,
+    signals_held,
+)
 from workbench.analysis.provenance import provenance
-from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from workbench.errors import UsageError
+from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text, check_output_dir, dumps
 from workbench.paths import RUNS_DIR, SAC_DIR
 from workbench.references.protocol import TRAINING_CURVE_COLUMNS
 from workbench.sim.env import TASK1_GOALS, SwingUpEnv
 
-DEFAULT_OUT = SAC_DIR
+#: the policy set shipped with the workbench: training replaces it only when asked (``replace_shipped``)
+SHIPPED_DIR = SAC_DIR
 DEFAULT_RUN_DIR = RUNS_DIR / "sac"
-DEFAULT_POLICY = DEFAULT_OUT / "policy.zip"
+#: where a training writes its policy set unless told otherwise: beside its checkpoints, not the shipped one
+DEFAULT_OUT = DEFAULT_RUN_DIR / "policy"
+DEFAULT_POLICY = SHIPPED_DIR / "policy.zip"
 CURVE_COLUMNS = TRAINING_CURVE_COLUMNS
 EVAL_COLUMNS = ("timesteps", "episodes", "wall_s", "q2_0", "episode_reward", "peak_q2_rad", "status",
                 "y_e_max_mm", "orientation_max_mrad", "yaw_max_mrad")
@@ -104,20 +128,32 @@ def policy_bytes(model: Any) -> bytes:
             owner.optimizer = opt
 
 
-def write_csv(path: Path, columns: Sequence[str], rows: list[dict[str, Any]]) -> None:
-    """Write ``rows`` as CSV atomically."""
+def csv_text(columns: Sequence[str], rows: list[dict[str, Any]]) -> str:
+    """``rows`` as CSV text (floats to 6 significant digits)."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    atomic_write_text(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_csv(path: Path, columns: Sequence[str], rows: list[dict[str, Any]]) -> None:
+    """Write ``rows`` as CSV atomically."""
+    atomic_write_text(path, csv_text(columns, rows))
 
 
 # ---------------------------------------------------------------------- training
 @dataclass
 class TrainResult:
-    """What :func:`train` did."""
+    """What :func:`train` did.
+
+    ``metadata``: the whole run's (also in ``run_dir/metadata.json``); ``written``: the policy
+    set this session wrote to ``out_dir`` last (``dir``, ``files``, ``step``, ``score``), ``None``
+    if it wrote none; ``baseline_score``: the score recorded by the set it found there (``None``:
+    none, or ``overwrite``); ``signal``: what interrupted it (SIGINT for Ctrl-C, SIGTERM);
+    ``session_scores``: the scores of this session's evaluations.
+    """
 
     out_dir: Path
     timesteps: int
@@ -126,13 +162,28 @@ class TrainResult:
     interrupted: bool
     best_score: float
     metadata: dict[str, Any]
+    run_dir: Path = field(default_factory=Path)
+    written: dict[str, Any] | None = None
+    baseline_score: float | None = None
+    signal: int | None = None
+    session_scores: list[float] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        """0, or 128 + the signal that interrupted the run (130 for Ctrl-C, 143 for SIGTERM)."""
+        return 128 + int(self.signal or signal.SIGINT) if self.interrupted else 0
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, through the same save-and-stop path as Ctrl-C."""
 
 
 class _Monitor:
     """Training bookkeeping shared by the SB3 callback, the checkpoint and the metadata."""
 
-    def __init__(self, state: dict[str, Any] | None = None) -> None:
+    def __init__(self, state: dict[str, Any] | None = None, run_id: str | None = None) -> None:
         s = state or {}
+        self.run_id: str = run_id or s.get("run_id") or uuid.uuid4().hex
         self.episodes: int = s.get("episodes", 0)
         self.returns: list[float] = s.get("returns", [])
         self.peaks: list[float] = s.get("peaks", [])
@@ -150,9 +201,9 @@ class _Monitor:
         return self.wall_before + time.perf_counter() - self.t0
 
     def state(self, timesteps: int) -> dict[str, Any]:
-        return {"timesteps": timesteps, "episodes": self.episodes, "returns": self.returns, "peaks": self.peaks,
-                "curve": self.curve, "evals": self.evals, "best_score": self.best_score, "best": self.best,
-                "wall_s": self.wall(), "sessions": self.sessions, "last_eval": self.last_eval,
+        return {"run_id": self.run_id, "timesteps": timesteps, "episodes": self.episodes, "returns": self.returns,
+                "peaks": self.peaks, "curve": self.curve, "evals": self.evals, "best_score": self.best_score,
+                "best": self.best, "wall_s": self.wall(), "sessions": self.sessions, "last_eval": self.last_eval,
                 "last_checkpoint": self.last_checkpoint}
 
 
@@ -169,23 +220,26 @@ def _checkpoint(model: Any, run_dir: Path, mon: _Monitor, config: SACConfig) -> 
     atomic_write_json(run_dir / "last_state.json", {"config": config.to_dict(), **mon.state(model.num_timesteps)})
 
 
-def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: SwingUpEnv, interrupted: bool,
-              policy_file: str | None) -> dict[str, Any]:
+def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: SwingUpEnv) -> dict[str, Any]:
+    """What describes the training up to now (a set's metadata, or the run's at its end)."""
     n_updates = int(getattr(model, "_n_updates", 0))
+    steps = int(model.num_timesteps)
+    sessions = [*mon.sessions[:-1], {**mon.sessions[-1], "to_step": steps,
+                                     "wall_s": mon.wall() - mon.wall_before}] if mon.sessions else []
     return {
         "algorithm": "SAC (stable-baselines3)",
         "reward": config.reward,
         "reward_description": ("exp(-5|q2-1|) (paper section 4)" if config.reward == "paper" else
                                f"exp(-5|q2-1|) + {config.energy_weight:g} x rise of the swing's equivalent "
                                f"amplitude per agent step - {config.task1_weight:g} x normalised task-1 error"),
-        "steps": int(model.num_timesteps),
+        "run_id": mon.run_id,
+        "steps": steps,
         "episodes": mon.episodes,
         "gradient_steps": n_updates,
         "wall_s": mon.wall(),
-        "interrupted": interrupted,
         "finished": datetime.now(UTC).isoformat(timespec="seconds"),
-        "sessions": mon.sessions,
-        "policy": {"file": policy_file, "selected_by": "best evaluation score (worst peak |q2| over eval_q2_0, "
+        "sessions": sessions,
+        "policy": {"file": "policy.zip", "selected_by": "best evaluation score (worst peak |q2| over eval_q2_0, "
                    "minus 1 if task 1 missed its goals)",
                    "best": mon.best},
         "last_eval": mon.evals[-len(config.eval_q2_0):] if mon.evals else [],
@@ -195,38 +249,112 @@ def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: SwingUpEnv, int
     }
 
 
-def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | Path = DEFAULT_RUN_DIR,
+def checkpoint_total(run_dir: str | Path) -> int | None:
+    """The total steps the checkpoint in ``run_dir`` aims at (``None``: no readable checkpoint)."""
+    try:
+        return int(json.loads((Path(run_dir) / "last_state.json").read_text())["config"]["total_timesteps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _check_folders(out_dir: Path, run_dir: Path, replace_shipped: bool) -> None:
+    """Refuse, before any work, output folders the run must not or cannot write (one line each)."""
+    check_output_dir(out_dir, "--out")
+    check_output_dir(run_dir, "--run-dir")
+    out, run = out_dir.resolve(), run_dir.resolve()
+    if run == out or out in run.parents:
+        raise UsageError(f"--run-dir {str(run_dir)!r} lies inside --out {str(out_dir)!r}: the policy set there is "
+                         "replaced as a whole folder; give the checkpoints a folder of their own")
+    if out == Path(SHIPPED_DIR).resolve() and not replace_shipped:
+        raise UsageError(f"--out {str(out_dir)!r} is the shipped policy set: training replaces it only with "
+                         f"--replace-shipped (and then only by a policy that evaluates better); the default --out "
+                         f"is {DEFAULT_OUT}")
+
+
+def _existing_score(out_dir: Path, config: SACConfig, env_config: dict[str, Any], run_id: str,
+                    overwrite: bool, log: Callable[[str], None]) -> float | None:
+    """The score a new policy must beat to replace the set in ``out_dir`` (``None``: nothing to beat).
+
+    Refuses (one line) a set whose score cannot be ranked against this run's evaluation, unless
+    ``overwrite``: then the first evaluation replaces it.
+    """
+    present = [name for name in SET_FILES if (out_dir / name).exists()]
+    if not present:
+        return None
+    reason = None
+    meta: dict[str, Any] = {}
+    if "policy.zip" not in present or "metadata.json" not in present:
+        reason = f"it has no {'policy.zip' if 'policy.zip' not in present else 'metadata.json'}"
+    else:
+        try:
+            meta = read_metadata(out_dir / "metadata.json")
+        except UsageError as exc:
+            reason = str(exc)
+    score = recorded_score(meta) if reason is None else None
+    if reason is None and score is None:
+        reason = "its metadata.json records no evaluation score (policy.best.score)"
+    if reason is None and meta.get("run_id") != run_id:
+        reason = incomparable(meta, config.eval_q2_0, env_config)
+    if reason is None:
+        return score
+    if overwrite:
+        log(f"--overwrite: the set in {out_dir} will be replaced at the first evaluation ({reason})")
+        return None
+    raise UsageError(f"--out {str(out_dir)!r} holds a policy set this run cannot rank its policies against: "
+                     f"{reason}; choose another --out, or pass --overwrite to replace it at the first evaluation")
+
+
+def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | Path | None = None,
           resume: bool = False, progress: bool = True, log: Callable[[str], None] = print,
-          on_step: Callable[[int], None] | None = None) -> TrainResult:
+          on_step: Callable[[int], None] | None = None, *, overwrite: bool = False,
+          replace_shipped: bool = False) -> TrainResult:
     """Train SAC on ``workbench/SwingUp-v0`` (see the module docstring for what is written where).
 
-    With ``resume``, training continues from ``run_dir``'s last checkpoint with its configuration,
-    except that ``config.total_timesteps`` may raise the total and ``config.max_wall_s``, if set,
-    replaces the wall-time limit.  Ctrl-C or SIGTERM save a checkpoint and
-    the outputs, then return with ``interrupted = True``.  ``on_step(timesteps)`` is called
-    after every agent step (monitoring; raising ``KeyboardInterrupt`` there interrupts).
+    ``out_dir`` (default :data:`DEFAULT_OUT`) receives the policy set, all four files at once
+    and only when an evaluation beats the set there (its recorded score, when its evaluation is
+    comparable; a set that cannot be ranked is refused unless ``overwrite``); the shipped
+    folder (:data:`SHIPPED_DIR`) only with ``replace_shipped``.  With ``resume``, training
+    continues from ``run_dir``'s last checkpoint with its configuration, except that
+    ``config.total_timesteps`` may raise the total (not lower it: refused) and
+    ``config.max_wall_s``, if set, replaces the wall-time limit.  Ctrl-C or SIGTERM save a
+    checkpoint, then return with ``interrupted = True`` and the ``signal``.  ``on_step(timesteps)``
+    is called after every agent step (monitoring; raising ``KeyboardInterrupt`` there interrupts).
     """
     import torch
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
-    out_dir, run_dir = Path(out_dir), Path(run_dir)
+    out_dir = Path(out_dir) if out_dir is not None else Path(DEFAULT_OUT)
+    run_dir = Path(run_dir) if run_dir is not None else Path(DEFAULT_RUN_DIR)
+    _check_folders(out_dir, run_dir, replace_shipped)
     state: dict[str, Any] | None = None
     if resume:
         state_path = run_dir / "last_state.json"
         if not (state_path.is_file() and (run_dir / "last.zip").is_file()):
             raise FileNotFoundError(f"no checkpoint to resume in {str(run_dir)!r} (expected last.zip, "
                                     "last_state.json)")
-        state = json.loads(state_path.read_text())
-        saved = SACConfig.from_dict(state["config"])
-        saved.total_timesteps = max(saved.total_timesteps, config.total_timesteps)
+        try:
+            state = json.loads(state_path.read_text())
+            saved = SACConfig.from_dict(state["config"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise UsageError(f"checkpoint state {str(state_path)!r} is unreadable ({' '.join(str(exc).split())}); "
+                             "start afresh without --resume, or give another --run-dir") from None
+        if config.total_timesteps < saved.total_timesteps:
+            raise UsageError(f"--steps {config.total_timesteps}: below the total of {saved.total_timesteps} steps "
+                             f"of the checkpoint in {str(run_dir)!r} ({state.get('timesteps', 0)} done); --resume "
+                             f"can only raise it (give --steps >= {saved.total_timesteps}, or leave it out)")
+        saved.total_timesteps = config.total_timesteps
         if config.max_wall_s is not None:
             saved.max_wall_s = config.max_wall_s
         config = saved
+    if recover(out_dir):
+        log(f"restored the previous policy set in {out_dir} (a swap had been cut short)")
     torch.set_num_threads(config.threads)
     env = config.make_env(randomise=True)
     eval_env = config.make_env(randomise=False)
+    run_id = (state or {}).get("run_id") or uuid.uuid4().hex  # kept across resumes: a set of this run is its own
+    baseline = _existing_score(out_dir, config, env.config(), run_id, overwrite, log)  # as the metadata records
     if state is not None:
         model = SAC.load(run_dir / "last.zip", env=env, device="cpu")
         if (run_dir / "last_replay_buffer.pkl").is_file():
@@ -238,11 +366,28 @@ def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | P
                     gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
                     ent_coef=config.ent_coef, policy_kwargs={"net_arch": list(config.net_arch)},
                     seed=config.seed, device="cpu", verbose=0)
-    mon = _Monitor(state)
+    mon = _Monitor(state, run_id)
     mon.sessions.append({"started": datetime.now(UTC).isoformat(timespec="seconds"),
                          "from_step": int(model.num_timesteps)})
-    out_dir.mkdir(parents=True, exist_ok=True)
-    policy_path = out_dir / "policy.zip"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    target = baseline if baseline is not None else -math.inf  # what an evaluation must beat to be written
+    written: dict[str, Any] | None = None
+    scores: list[float] = []  # this session's evaluations
+
+    def install(timesteps: int, score: float) -> None:
+        """The policy, its metadata, curve and evaluations, as one set (see policy_set)."""
+        nonlocal target, written
+        policy = policy_bytes(model)
+        meta = _metadata(model, mon, config, env)
+        meta["policy"]["sha256"] = sha256(policy)
+        files = {"policy.zip": policy, "metadata.json": dumps(meta).encode(),
+                 "reward_curve.csv": csv_text(CURVE_COLUMNS, mon.curve).encode(),
+                 "eval.csv": csv_text(EVAL_COLUMNS, mon.evals).encode()}
+        with signals_held():  # the set and the record of having written it go together
+            install_set(out_dir, files)
+            written = {"dir": str(out_dir), "files": list(files), "step": timesteps, "score": score,
+                       "replaced_score": baseline}  # what was there before this session
+            target = score
 
     def run_eval(timesteps: int) -> None:
         results = evaluate(model, eval_env, config.eval_q2_0)
@@ -250,14 +395,18 @@ def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | P
         for r in results:
             mon.evals.append({"timesteps": timesteps, "episodes": mon.episodes, "wall_s": wall, **r})
         score = eval_score(results)
+        scores.append(score)
         mon.last_eval = timesteps
-        write_csv(out_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
+        write_csv(run_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
         peaks = ", ".join(f"{r['q2_0']:+.2f}: {r['peak_q2_rad']:.3f}" for r in results)
         if score > mon.best_score:
             mon.best_score = score
             mon.best = {"timesteps": timesteps, "episodes": mon.episodes, "score": score, "eval": results}
-            atomic_write_bytes(policy_path, policy_bytes(model))
-            peaks += " (best so far, saved)"
+        if score > target:
+            install(timesteps, score)
+            peaks += f" (score {score:.3f}, best so far: set written to {out_dir})"
+        else:
+            peaks += f" (score {score:.3f}; the set in {out_dir} scores {target:.3f}: kept)"
         bar.write(f"eval at step {timesteps}, episode {mon.episodes}: peak |q2| from {peaks}")
 
     class Callback(BaseCallback):
@@ -276,7 +425,7 @@ def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | P
                 window = mon.returns[-config.curve_window:]
                 mon.curve.append({"timesteps": self.num_timesteps, "episodes": mon.episodes, "wall_s": mon.wall(),
                                   "mean_episode_reward": float(np.mean(window))})
-                write_csv(out_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
+                write_csv(run_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)  # progress, beside the checkpoint
                 bar.set_postfix(episodes=mon.episodes, reward=f"{np.mean(window):.2f}",
                                 peak=f"{mon.peaks[-1]:.3f}", refresh=False)
                 self.ret = 0.0
@@ -292,14 +441,14 @@ def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | P
             return True
 
     def on_sigterm(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
+        raise _Terminated
 
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, on_sigterm)
     bar = tqdm(total=config.total_timesteps, initial=int(model.num_timesteps), unit="step", disable=not progress,
                mininterval=5.0, dynamic_ncols=True, desc=f"SAC ({config.reward})")
-    interrupted = False
+    interrupted, signum = False, None
     stopped = ["total_timesteps"]
     try:
         remaining = config.total_timesteps - int(model.num_timesteps)
@@ -307,25 +456,30 @@ def train(config: SACConfig, out_dir: str | Path = DEFAULT_OUT, run_dir: str | P
             model.learn(remaining, callback=Callback(), reset_num_timesteps=False)
         if mon.last_eval < model.num_timesteps:
             run_eval(int(model.num_timesteps))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         interrupted = True
+        signum = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
         stopped[0] = "interrupted"
-        bar.write(f"interrupted at step {model.num_timesteps}: saving a checkpoint in {run_dir}")
+        bar.write(f"interrupted ({signal.Signals(signum).name}) at step {model.num_timesteps}: saving a checkpoint "
+                  f"in {run_dir}")
     finally:
         bar.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     mon.sessions[-1].update({"to_step": int(model.num_timesteps), "wall_s": mon.wall() - mon.wall_before})
     _checkpoint(model, run_dir, mon, config)
-    if not policy_path.is_file():  # no evaluation yet: keep what there is
-        atomic_write_bytes(policy_path, policy_bytes(model))
-    write_csv(out_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
-    meta = _metadata(model, mon, config, env, interrupted, policy_path.name)
-    meta["stopped_by"] = stopped[0]
-    atomic_write_json(out_dir / "metadata.json", meta)
-    return TrainResult(out_dir, int(model.num_timesteps), mon.episodes, mon.wall(), interrupted, mon.best_score, meta)
+    write_csv(run_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
+    write_csv(run_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
+    meta = _metadata(model, mon, config, env)
+    meta["policy"]["file"] = str(out_dir / "policy.zip") if written else None
+    meta.update(interrupted=interrupted, stopped_by=stopped[0],
+                output={"out_dir": str(out_dir), "written": written, "baseline_score": baseline})
+    atomic_write_json(run_dir / "metadata.json", meta)
+    return TrainResult(out_dir, int(model.num_timesteps), mon.episodes, mon.wall(), interrupted, mon.best_score, meta,
+                       run_dir=run_dir, written=written, baseline_score=baseline, signal=signum,
+                       session_scores=scores)
 
 
 __all__ = ["SACConfig", "TrainResult", "train", "evaluate", "rollout", "eval_score", "meets_task1_goals",
-           "policy_bytes", "DEFAULT_POLICY", "DEFAULT_OUT",
-           "DEFAULT_RUN_DIR", "CURVE_COLUMNS", "EVAL_COLUMNS"]
+           "policy_bytes", "checkpoint_total", "DEFAULT_POLICY", "DEFAULT_OUT", "SHIPPED_DIR",
+           "DEFAULT_RUN_DIR", "CURVE_COLUMNS", "EVAL_COLUMNS", "SET_FILES"]

@@ -9,15 +9,56 @@ plant, scenario, limits and settings) is kept unless ``--force`` is given.
 from __future__ import annotations
 
 import argparse
+import os
+import shlex
 import sys
 from pathlib import Path
 
 from workbench.cli.common import add_scenario_args, scenario_from_args
 from workbench.paper import INITIAL_ANGLES
-from workbench.scenario import LIMIT_PROFILES
+from workbench.scenario import LIMIT_PROFILES, Scenario
 
 DEFAULT_Q2_0 = INITIAL_ANGLES
 DEFAULT_LIMITS = LIMIT_PROFILES
+#: the scenario fields `workbench optimize` takes as flags (the others need --config)
+FLAGS = {"q2_0": "--q2-0", "duration_s": "--duration", "limits": "--limits", "rate_limit": "--rate-limit"}
+#: flags always given: without them optimize solves every default angle and profile, not just this problem
+SELECTING = ("q2_0", "limits")
+
+
+def _value(x: object) -> str:
+    """A value as typed on the command line or in TOML: floats exactly (they enter the cache key), no ``.0``."""
+    if isinstance(x, float):
+        text = repr(x)
+        return text[:-2] if text.endswith(".0") else text
+    return str(x)
+
+
+def optimize_command(scenario: Scenario, cache_dir: str | os.PathLike | None = None) -> tuple[str, list[str]]:
+    """The `workbench optimize` command line that computes ``scenario``'s solution, and the TOML lines
+    (``key = value``) of the values it has no flag for (then the command names ``--config FILE.toml``).
+
+    Only non-default values are given, except ``--q2-0`` and ``--limits``, which select the one
+    problem.  ``seed`` and ``mode`` do not enter the problem (trajopt plans the passive axis).
+    """
+    from baselines.trajopt.ocp import SCENARIO_KEYS
+
+    default = Scenario()
+    parts = ["workbench", "optimize"]
+    toml: list[str] = []
+    for key in [*FLAGS, *(k for k in SCENARIO_KEYS if k not in FLAGS)]:
+        value = getattr(scenario, key)
+        if key == "mode" or (key not in SELECTING and value == getattr(default, key)):
+            continue
+        if key in FLAGS:
+            parts += [FLAGS[key], _value(value)]
+        else:
+            toml.append(f"{key} = {_value(value)}")
+    if toml:
+        parts += ["--config", "FILE.toml"]
+    if cache_dir is not None:
+        parts += ["--cache-dir", str(cache_dir)]
+    return " ".join(shlex.quote(p) for p in parts), toml
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     from workbench.errors import UsageError
 
     try:
-        from baselines.trajopt.ocp import OCPSettings, Solution, SwingUpOCP, cache_path
+        from baselines.trajopt import ocp as ocp_module
+        from baselines.trajopt.ocp import OCPSettings, Solution, TrajOptCacheCorrupt, cache_path
     except ImportError as exc:  # pragma: no cover - baselines is part of this package
         raise UsageError(f"the trajopt baseline cannot be imported: {exc}") from None
 
@@ -56,13 +98,17 @@ def run(args: argparse.Namespace) -> int:
         head = (f"[{i}/{len(jobs)}] q2_0 = {sc.q2_0:+.3f} rad, limits {sc.limits}, {sc.duration_s:g} s, "
                 f"refs [{sc.ref_min:g}, {sc.ref_max:g}] rad, rate {sc.rate_limit:g} rad/s")
         if path.is_file() and not args.force:
-            sol = Solution.load(path)
-            print(f"{head}: cached ({path.name}): {sol.meta['status']}, predicted peak "
-                  f"{sol.predicted_peak:.4f} rad (--force to re-solve)")
-            continue
+            try:
+                sol = Solution.load(path)
+            except TrajOptCacheCorrupt as exc:  # replaced by a fresh solution (atomically, if it succeeds)
+                print(f"{head}: cached file {path.name} is unreadable ({exc}); re-solving")
+            else:
+                print(f"{head}: cached ({path.name}): {sol.meta['status']}, predicted peak "
+                      f"{sol.predicted_peak:.4f} rad (--force to re-solve)")
+                continue
         print(f"{head}: solving ...", flush=True)
         try:
-            ocp = SwingUpOCP(sc, settings)
+            ocp = ocp_module.SwingUpOCP(sc, settings)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         sol = ocp.solve_best(verbose=args.verbose, log=lambda s: print(s, flush=True))

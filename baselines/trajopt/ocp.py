@@ -60,6 +60,8 @@ import json
 import math
 import os
 import time
+import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -69,6 +71,7 @@ import casadi as ca
 import mujoco
 import numpy as np
 
+from baselines._archive import zip_defect
 from baselines.trajopt.casadi_model import CasadiModel
 from workbench.errors import ReferenceProtocolError
 from workbench.paths import TRAJOPT_DIR
@@ -88,6 +91,8 @@ from workbench.scenario import Scenario
 CACHE_ENV = "WORKBENCH_TRAJOPT_DIR"
 FORMAT_VERSION = 1
 NX, NU = 6, 2
+#: the arrays of a saved :class:`Solution`
+SOLUTION_KEYS = ("t", "X", "A", "meta")
 #: scenario fields that change the optimal-control problem (``seed`` does not)
 SCENARIO_KEYS = ("q2_0", "duration_s", "mode", "ref_min", "ref_max", "rate_limit", "limits",
                  "platform_force_N", "platform_torque_Nm")
@@ -95,6 +100,10 @@ SCENARIO_KEYS = ("q2_0", "duration_s", "mode", "ref_min", "ref_max", "rate_limit
 
 class TrajOptCacheMissing(ReferenceProtocolError):
     """No cached solution for this plant, scenario and limits."""
+
+
+class TrajOptCacheCorrupt(ReferenceProtocolError):
+    """A cached solution file that cannot be used: truncated, malformed or of another format."""
 
 
 @dataclass(frozen=True)
@@ -267,9 +276,77 @@ class Solution:
         atomic_write_bytes(path, buf.getvalue())
 
     @classmethod
-    def load(cls, path: Path) -> Solution:
-        with np.load(path, allow_pickle=False) as z:
-            return cls(t=z["t"].copy(), X=z["X"].copy(), A=z["A"].copy(), meta=json.loads(str(z["meta"])))
+    def load(cls, path: str | os.PathLike) -> Solution:
+        """Read and check a saved solution; a file that cannot be replayed raises :class:`TrajOptCacheCorrupt`.
+
+        Checked here, before any episode: the archive is complete, holds ``t, X, A, meta`` of
+        the format this code writes, with shapes ``(N+1,), (N+1, 6), (N, 2)``, finite values,
+        times from 0 increasing in steps of ``meta["interval_s"]``.
+        """
+        path = Path(path)
+
+        def bad(what: str) -> TrajOptCacheCorrupt:
+            return TrajOptCacheCorrupt(f"trajopt solution {str(path)!r}: {' '.join(what.split())}")
+
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise bad("does not exist") from None
+        except OSError as exc:
+            raise bad(f"unreadable ({exc})") from None
+        defect = zip_defect(data)
+        if defect is not None:
+            raise bad(f"not a complete .npz archive ({defect})")
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                missing = [k for k in SOLUTION_KEYS if k not in z.files]
+                if missing:
+                    raise bad(f"missing {', '.join(missing)} (a solution holds {', '.join(SOLUTION_KEYS)})")
+                arrays = {k: z[k] for k in SOLUTION_KEYS}
+        except TrajOptCacheCorrupt:
+            raise
+        except ValueError as exc:
+            if "allow_pickle" in str(exc):
+                raise bad("holds Python objects (pickled arrays), not the float arrays of a solution") from None
+            raise bad(f"not a complete .npz archive (truncated or corrupt: {exc})") from None
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:
+            raise bad(f"not a complete .npz archive (truncated or corrupt: {type(exc).__name__}: {exc})") from None
+        try:
+            meta = json.loads(str(arrays["meta"])) if arrays["meta"].ndim == 0 else None
+        except ValueError:
+            meta = None
+        if not isinstance(meta, dict):
+            raise bad("meta is not a JSON object")
+        if meta.get("format") != FORMAT_VERSION:
+            raise bad(f"format {meta.get('format')!r}, this code reads format {FORMAT_VERSION} "
+                      "(re-run `workbench optimize --force`)")
+        for key in ("interval_s", "predicted_peak_rad"):
+            value = meta.get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise bad(f"meta[{key!r}] = {value!r}: expected a finite number")
+        if not isinstance(meta.get("key"), str):
+            raise bad(f"meta['key'] = {meta.get('key')!r}: expected the problem's key (text)")
+        h = float(meta["interval_s"])
+        if not h > 0.0:
+            raise bad(f"meta['interval_s'] = {h!r}: must be > 0 s")
+        t, X, A = arrays["t"], arrays["X"], arrays["A"]
+        for name, arr in (("t", t), ("X", X), ("A", A)):
+            if not np.issubdtype(arr.dtype, np.floating):
+                raise bad(f"{name} has dtype {arr.dtype}, expected floating point")
+        n = t.shape[0] - 1 if t.ndim == 1 else -1
+        if n < 1:
+            raise bad(f"t has shape {t.shape}, expected (N+1,) node times with N >= 1")
+        for name, arr, shape in (("X", X, (n + 1, NX)), ("A", A, (n, NU))):
+            if arr.shape != shape:
+                raise bad(f"{name} has shape {arr.shape}, expected {shape} for the {n + 1} node times of t")
+        for name, arr in (("t", t), ("X", X), ("A", A)):
+            if not np.all(np.isfinite(arr)):
+                raise bad(f"{name} holds non-finite values ({int(np.sum(~np.isfinite(arr)))} of {arr.size})")
+        if t[0] != 0.0 or not np.all(np.diff(t) > 0.0):
+            raise bad("t is not increasing from 0")
+        if not np.allclose(np.diff(t), h, rtol=1e-9, atol=1e-12):
+            raise bad(f"t is not spaced by meta['interval_s'] = {h:g} s")
+        return cls(t=t.astype(float), X=X.astype(float), A=A.astype(float), meta=meta)
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q, qd, qdd)`` of ``(q5, q7)`` at time ``t``: the piecewise-quadratic reference."""
@@ -499,5 +576,5 @@ class SwingUpOCP:
         return np.array(P).T
 
 
-__all__ = ["TrajOptCacheMissing", "SwingUpOCP", "OCPSettings", "PlanarSwing", "Solution",
+__all__ = ["TrajOptCacheMissing", "TrajOptCacheCorrupt", "SwingUpOCP", "OCPSettings", "PlanarSwing", "Solution",
            "cache_path", "problem_key", "default_cache_dir", "Q5", "Q7"]

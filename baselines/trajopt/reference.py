@@ -7,7 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.trajopt.ocp import OCPSettings, Solution, TrajOptCacheMissing, cache_path
+from baselines.trajopt.cli import optimize_command
+from baselines.trajopt.ocp import (
+    OCPSettings,
+    Solution,
+    TrajOptCacheCorrupt,
+    TrajOptCacheMissing,
+    cache_path,
+    problem_key,
+)
 from workbench.scenario import Scenario
 
 
@@ -32,15 +40,25 @@ class TrajOpt:
             raise TrajOptCacheMissing(f"trajopt plans for mode passive only; this scenario has mode "
                                       f"{scenario.mode!r}")
         path = cache_path(scenario, self.settings, self.cache_dir)
+        cmd, toml = optimize_command(scenario, self.cache_dir)
         if not path.is_file():
-            cmd = (f"workbench optimize --q2-0 {scenario.q2_0:g} --duration {scenario.duration_s:g} "
-                   f"--limits {scenario.limits}")
-            if (scenario.ref_min, scenario.ref_max, scenario.rate_limit,
-                    scenario.platform_force_N, scenario.platform_torque_Nm) != (-1.0, 1.0, 1.2, 20.0, 2.0):
-                cmd += " --config FILE.toml"
+            extra = f" (FILE.toml: {', '.join(toml)}; these have no flag)" if toml else ""
             raise TrajOptCacheMissing(f"no cached trajopt solution for this plant and scenario ({path.name} "
-                                      f"not in {path.parent}); run `{cmd}` to compute it")
-        self.solution = Solution.load(path)
+                                      f"not in {path.parent}); run `{cmd}` to compute it{extra}")
+        redo = f"; recompute it with `{cmd} --force`" + (f" (FILE.toml: {', '.join(toml)})" if toml else "")
+        try:
+            solution = Solution.load(path)
+        except TrajOptCacheCorrupt as exc:
+            raise TrajOptCacheCorrupt(f"{exc}{redo}") from None
+        # the file name carries the key; the content must be that problem's solution, over this horizon
+        expected = problem_key(scenario, self.settings)
+        if solution.meta["key"] != expected:
+            raise TrajOptCacheCorrupt(f"trajopt solution {str(path)!r}: holds the problem with key "
+                                      f"{solution.meta['key']!r}, not this one ({expected!r}){redo}")
+        if abs(float(solution.t[-1]) - scenario.duration_s) > 1e-9 * max(1.0, scenario.duration_s):
+            raise TrajOptCacheCorrupt(f"trajopt solution {str(path)!r}: ends at t = {solution.t[-1]:g} s, "
+                                      f"the scenario lasts {scenario.duration_s:g} s{redo}")
+        self.solution = solution
 
     def __call__(self, t: float, q: np.ndarray, qdot: np.ndarray) -> dict[str, np.ndarray]:
         if self.solution is None:

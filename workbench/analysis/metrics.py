@@ -82,11 +82,16 @@ class ThrustMetrics(_Group):
 
 @dataclass(frozen=True)
 class LimitMetrics(_Group):
-    """Peak demanded torque and peak speed per arm joint over Kinova's limits (max over joints)."""
+    """Limit use: peak demanded torque and peak speed per arm joint over Kinova's limits (max over joints);
+    the fraction of steps with a command clipped: ``saturated_fraction`` an arm torque (at Kinova's
+    limits), ``wrench_saturated_fraction`` a platform wrench component (F_x, F_y at the scenario's
+    ``platform_force_N``, tau_z at its ``platform_torque_Nm``), ``any_saturated_fraction`` either."""
 
     torque_peak_ratio: float
     speed_peak_ratio: float
     saturated_fraction: float
+    wrench_saturated_fraction: float
+    any_saturated_fraction: float
 
 
 @dataclass(frozen=True)
@@ -111,7 +116,7 @@ class EpisodeMetrics:
     """
 
     reference: str
-    scenario: dict[str, Any]  # Scenario.summary()
+    scenario: dict[str, Any]  # Scenario.summary(): every scenario key
     status: str
     reason: str
     peak_q2_rad: float
@@ -215,18 +220,23 @@ def thrust_metrics(trace: Trace, dt: float) -> ThrustMetrics:
                          impulse_Ns=float(np.sum(np.hypot(u[:, 0], u[:, 1])) * dt))
 
 
-def limit_metrics(trace: Trace) -> LimitMetrics:
-    """Peak demanded torque and peak speed per arm joint over Kinova's limits (max over joints)."""
+def limit_metrics(trace: Trace, scenario: Scenario | None = None) -> LimitMetrics:
+    """Limit use (:class:`LimitMetrics`); the platform wrench against ``scenario``'s limits (default: the defaults)."""
     from workbench.plant.model import ARM, KINOVA_SPEED_LIMIT, KINOVA_TORQUE_LIMIT
+    from workbench.scenario import Scenario
 
+    sc = scenario or Scenario()
     tau = np.abs(trace.tau[:, ARM])
     spd = np.abs(trace.qdot[:, ARM])
     if not tau.size:
         return LimitMetrics.blank()
     sat = np.any(tau > KINOVA_TORQUE_LIMIT * (1 + 1e-9), axis=1)
+    wrench_limit = np.array([sc.platform_force_N, sc.platform_force_N, sc.platform_torque_Nm])
+    wrench = np.any(np.abs(trace.u_p) > wrench_limit * (1 + 1e-9), axis=1)
     return LimitMetrics(torque_peak_ratio=float(np.max(tau.max(axis=0) / KINOVA_TORQUE_LIMIT)),
                         speed_peak_ratio=float(np.max(spd.max(axis=0) / KINOVA_SPEED_LIMIT)),
-                        saturated_fraction=float(np.mean(sat)))
+                        saturated_fraction=float(np.mean(sat)), wrench_saturated_fraction=float(np.mean(wrench)),
+                        any_saturated_fraction=float(np.mean(sat | wrench)))
 
 
 def time_to_reach(trace: Trace, amplitude: float) -> float:
@@ -254,7 +264,7 @@ def episode_metrics(trace: Trace, scenario: Scenario, reference: str, dt: float 
         energy_gain_J=float(trace.energy[-1] - trace.energy[0]) if q2.size else NAN,
         task1=task1_metrics(trace),
         thrust=thrust_metrics(trace, dt),
-        limits=limit_metrics(trace),
+        limits=limit_metrics(trace, scenario),
         wall_s=trace.wall_s,
         real_time_factor=sim_s / trace.wall_s if trace.wall_s > 0 else NAN,
         time_to_reach=None if amplitude is None else TimeToReach(amplitude, time_to_reach(trace, amplitude)),

@@ -1,6 +1,9 @@
-"""Checks of the plant and controller: invariants, linearisation, swing period, decoupling.
+"""Checks of the plant and controller: documented values, invariants, linearisation, swing period, decoupling.
 
 ``workbench validate`` prints these; the tests assert them.
+
+* The model's physical values beside the documented ones (masses, lengths, inertias, Kinova's
+  limits: :mod:`workbench.plant.documented`), within a relative tolerance.
 
 * Invariants of controller.md at a random (seeded) state: ``Lambda``'s off-diagonal block,
   skew-symmetry of ``M_dot - 2C``, ``mu12 + mu21^T = 0``, ``qdot^T tau_u = 0``.
@@ -89,14 +92,25 @@ def decoupling(duration_s: float = 10.0, frequency_hz: float = 2.0, amplitude: f
     return result
 
 
-def validate(seed: int = 0) -> dict[str, Any]:
-    """Everything ``workbench validate`` reports."""
+def documented(plant: Plant, tolerance: float | None = None) -> dict[str, Any]:
+    """The model's physical values beside the documented ones: ``ok``, the tolerance, each comparison."""
+    from workbench.plant.documented import DEFAULT_TOLERANCE, compare_documented
+
+    tol = DEFAULT_TOLERANCE if tolerance is None else tolerance
+    rows = compare_documented(plant, tol)
+    return {"ok": all(c.ok for c in rows), "tolerance_rel": tol,
+            "mismatches": [c.line() for c in rows if not c.ok], "values": {c.key: c.to_dict() for c in rows}}
+
+
+def validate(seed: int = 0, tolerance: float | None = None) -> dict[str, Any]:
+    """Everything ``workbench validate`` reports (``documented["ok"]``: the model's values are the documented ones)."""
     ep = Episode(Scenario())
     plant = ep.plant
     com = plant.com(plant.home_q)
     lin = linearise(ep)
     swing = lin.swing_mode()
     out: dict[str, Any] = {
+        "documented": documented(plant, tolerance),
         "total_mass_kg": plant.total_mass(),
         "arm_mass_kg": plant.arm_mass(),
         "com_distance_m": float(np.linalg.norm(com - plant.pivot())),

@@ -27,9 +27,31 @@ def finite_float(lo: float, hi: float, unit: str, allow_inf: bool = False):
     return parse
 
 
+def path_arg(what: str = "path"):
+    """argparse type: a non-empty path (``Path("")`` would silently be the current folder)."""
+
+    def parse(text: str) -> Path:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a {what}")
+        return Path(text)
+
+    return parse
+
+
+def seed_int(text: str) -> int:
+    """argparse type of ``--seed``: a non-negative integer."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: 0 or more)") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is negative (allowed: an integer, 0 or more)")
+    return value
+
+
 def add_scenario_args(p: argparse.ArgumentParser, multi_q2: bool = False) -> None:
     """``--q2-0 --duration --mode --limits --config --rate-limit --seed``."""
-    p.add_argument("--config", type=Path, metavar="FILE.toml",
+    p.add_argument("--config", type=path_arg("scenario file (FILE.toml)"), metavar="FILE.toml",
                    help="scenario file (TOML); command-line options override its values")
     q2_help = "initial swing angle q2(0) [rad], in [-1.5, 1.5]"
     if multi_q2:
@@ -45,7 +67,9 @@ def add_scenario_args(p: argparse.ArgumentParser, multi_q2: bool = False) -> Non
                    help="paper: torque saturation, speeds reported (default); hardware: speeds enforced too")
     p.add_argument("--rate-limit", type=finite_float(1e-6, 1e6, "rad/s", allow_inf=True), metavar="RAD_S",
                    help="reference rate limit [rad/s] (default 1.2)")
-    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--seed", type=seed_int,
+                   help="seed of what is random in a run, passed to the reference in the scenario (default 0; "
+                   "the nominal plant is deterministic)")
 
 
 def scenario_from_args(args: argparse.Namespace, q2_0: float | None = None) -> Scenario:
@@ -64,14 +88,18 @@ def scenario_from_args(args: argparse.Namespace, q2_0: float | None = None) -> S
 
 
 def parse_options(items: list[str] | None) -> dict[str, Any]:
-    """``KEY=VALUE`` reference options; values parsed as numbers where they are numbers."""
+    """``KEY=VALUE`` reference options; values parsed as numbers where they are numbers.
+
+    The reference's constructor validates them (:func:`workbench.references.make`).
+    """
     from workbench.errors import UsageError
 
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise UsageError(f"--ref-opt {item!r}: expected KEY=VALUE")
+        key = key.strip()
+        if not sep or not key or not key.isidentifier():
+            raise UsageError(f"--ref-opt {item!r}: expected KEY=VALUE with KEY an option name, e.g. frequency_hz=0.4")
         try:
             out[key] = int(value)
         except ValueError:

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from workbench.cli.common import add_scenario_args, scenario_from_args
+from workbench.cli.common import add_scenario_args, finite_float, path_arg, scenario_from_args
 from workbench.paper import INITIAL_ANGLES, PAPER_AMPLITUDE
 
 if TYPE_CHECKING:
@@ -27,6 +28,7 @@ def positive_jobs(text: str) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from workbench.compare import DEFAULT_REFERENCES, default_jobs
+    from workbench.compare.config import TIMEOUT_PER_SIM_S, TIMEOUT_STARTUP_S
 
     p = sub.add_parser(
         "compare", help="run references x initial angles and write the PDF report (the main job)",
@@ -39,13 +41,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="a registered name, module:Class or path/to/file.py:Class (repeatable; "
                    f"default {' '.join(DEFAULT_REFERENCES)})")
     add_scenario_args(p, multi_q2=True)
-    p.add_argument("--out", type=Path, default=Path("reports"), metavar="DIR",
+    p.add_argument("--out", type=path_arg("folder path"), default=Path("reports"), metavar="DIR",
                    help="output folder (default reports/)")
-    p.add_argument("--json", type=Path, metavar="FILE", help="also write the metrics list here (atomically)")
+    p.add_argument("--json", type=path_arg("file path"), metavar="FILE",
+                   help="also write the metrics list here (atomically)")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo filmstrip (and videos)")
     p.add_argument("--video", action="store_true", help="also write an MP4 per episode under DIR/videos/")
     p.add_argument("--jobs", type=positive_jobs, default=None, metavar="N",
                    help=f"episodes run at once, each in its own process (default {default_jobs()}, the usable CPUs)")
+    p.add_argument("--episode-timeout", type=finite_float(0.1, 1e6, "s", allow_inf=True), metavar="S",
+                   help="wall-clock limit of one episode; past it the episode is stopped and marked timeout "
+                   f"(default {TIMEOUT_STARTUP_S:g} s + {TIMEOUT_PER_SIM_S:g} x the duration; inf: none)")
     p.set_defaults(func=run)
 
 
@@ -58,7 +64,7 @@ def _config_sets_q2(path: Path | None) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from workbench.compare import DEFAULT_REFERENCES, CompareConfig, compare, default_jobs
+    from workbench.compare import DEFAULT_REFERENCES, CompareConfig, EpisodeInterrupted, compare, default_jobs
 
     base = scenario_from_args(args)  # validates --config and the options (ScenarioError: exit 2)
     if args.q2_0:
@@ -69,8 +75,12 @@ def run(args: argparse.Namespace) -> int:
         q2s = INITIAL_ANGLES
     config = CompareConfig(references=tuple(args.reference or DEFAULT_REFERENCES), q2_0=q2s, base=base,
                            jobs=args.jobs or default_jobs(), render=not args.no_render,
-                           video=args.video and not args.no_render)
-    result = compare(config, args.out, args.json)
+                           video=args.video and not args.no_render, episode_timeout_s=args.episode_timeout)
+    try:
+        result = compare(config, args.out, args.json)
+    except EpisodeInterrupted as exc:
+        sys.stderr.write(f"workbench compare: interrupted: {exc}; the previous outputs were left as they were\n")
+        return 130
     _summary(result, args.out)
     return 0 if result.ok else 1
 

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from workbench.cli.common import add_scenario_args, parse_options, scenario_from_args
+from workbench.cli.common import add_scenario_args, parse_options, path_arg, scenario_from_args
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -17,8 +16,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ref-opt", action="append", metavar="KEY=VALUE",
                    help="option passed to the reference's constructor (repeatable), e.g. frequency_hz=0.4")
     add_scenario_args(p)
-    p.add_argument("--json", type=Path, metavar="FILE", help="write the metrics JSON here (atomically)")
-    p.add_argument("--trace", type=Path, metavar="FILE.npz", help="write the full trace here (atomically)")
+    p.add_argument("--json", type=path_arg("file path"), metavar="FILE",
+                   help="write the metrics JSON here (atomically)")
+    p.add_argument("--trace", type=path_arg("file path"), metavar="FILE.npz",
+                   help="write the full trace here (atomically)")
     p.add_argument("--list", action="store_true", help="list the registered references and exit")
     p.set_defaults(func=run)
 
@@ -26,17 +27,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from workbench import references as refmod
     from workbench.analysis.metrics import episode_metrics
-    from workbench.io import atomic_write_json, dumps
+    from workbench.io import atomic_write_json, check_output_file, dumps
     from workbench.sim.runner import Episode
 
     if args.list:
         print("\n".join(refmod.available()))
         return 0
+    # every input and output is checked before anything runs (a bad one: one line, exit 2)
+    check_output_file(args.json, "--json")
+    check_output_file(args.trace, "--trace")
     scenario = scenario_from_args(args)
     ref = refmod.make(args.reference, **parse_options(args.ref_opt))
     name = refmod.reference_name(args.reference)
     episode = Episode(scenario)
-    trace = episode.run(ref, name)
+    trace = episode.run(ref, name)  # a reference that raises ends the episode: status failed, reason
     m = episode_metrics(trace, scenario, name, episode.plant.dt)
     t1, lim = m.task1, m.limits
     print(f"{name}: status {m.status}{' (' + m.reason + ')' if m.reason else ''}")
@@ -45,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  task 1: y_e max {t1.y_e_max_mm:.3g} mm, orientation max {t1.orientation_max_mrad:.3g} mrad, "
           f"yaw max {t1.yaw_max_mrad:.3g} mrad")
     print(f"  limits: torque {lim.torque_peak_ratio:.2f}, speed {lim.speed_peak_ratio:.2f} of Kinova's; "
-          f"saturated {100 * lim.saturated_fraction:.1f} % of steps")
+          f"saturated {100 * lim.any_saturated_fraction:.1f} % of steps (arm torques "
+          f"{100 * lim.saturated_fraction:.1f} %, platform wrench {100 * lim.wrench_saturated_fraction:.1f} %)")
     print(f"  {m.wall_s:.2f} s wall, {m.real_time_factor:.1f}x real time")
     if args.json:
         atomic_write_json(args.json, m.to_dict())

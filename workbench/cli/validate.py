@@ -1,26 +1,45 @@
-"""``workbench validate``: masses, swing period (simulated and linearised), invariants, decoupling."""
+"""``workbench validate``: documented values, masses, swing period (simulated, linearised), invariants, decoupling."""
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from workbench.cli.common import finite_float, path_arg, seed_int
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from workbench.plant.documented import DEFAULT_TOLERANCE
+
     p = sub.add_parser("validate", help="check the plant and controller against physics and the paper",
-                       description="Masses, small-oscillation period (simulation vs python-control "
-                       "linearisation), the controller's invariants, and the decoupling sweep.")
-    p.add_argument("--json", type=Path, metavar="FILE", help="write the results JSON here (atomically)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random state for the invariants")
+                       description="The model's physical values against the documented ones (masses, lengths, "
+                       "inertias, Kinova's limits), the small-oscillation period (simulation vs python-control "
+                       "linearisation), the controller's invariants, and the decoupling sweep. Exit code 1 when a "
+                       "physical value is not the documented one.")
+    p.add_argument("--json", type=path_arg("file path"), metavar="FILE",
+                   help="write the results JSON here (atomically)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the random state for the invariants (default 0)")
+    p.add_argument("--tolerance", type=finite_float(1e-9, 1.0, "(relative)"), default=DEFAULT_TOLERANCE,
+                   metavar="REL", help="relative tolerance on the documented values "
+                   f"(default {DEFAULT_TOLERANCE:g}, i.e. {100 * DEFAULT_TOLERANCE:g} %%)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from workbench.analysis.validation import validate
-    from workbench.io import atomic_write_json, dumps
+    from workbench.io import atomic_write_json, check_output_file, dumps
 
-    result = validate(seed=args.seed)
-    dec = result["decoupling"]
+    check_output_file(args.json, "--json")  # before anything runs (one line, exit 2)
+    result = validate(seed=args.seed, tolerance=args.tolerance)
+    dec, doc = result["decoupling"], result["documented"]
+    n = len(doc["values"])
+    if doc["ok"]:
+        print(f"documented values: all {n} agree with the model (masses, lengths, inertias, Kinova's limits; "
+              f"tolerance {100 * doc['tolerance_rel']:g} %)")
+    else:
+        print(f"documented values: {len(doc['mismatches'])} of {n} disagree with the model "
+              f"(tolerance {100 * doc['tolerance_rel']:g} %):")
+        for line in doc["mismatches"]:
+            print(f"  MISMATCH {line}")
     print(f"mass: total {result['total_mass_kg']:.4f} kg, arm {result['arm_mass_kg']:.4f} kg; "
           f"pivot-to-CoM {result['com_distance_m']:.4f} m")
     print(f"swing period: simulated {result['period_sim_s']:.5f} s, linearised {result['period_linear_s']:.5f} s "
@@ -36,4 +55,8 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_json(args.json, result)
     else:
         print(dumps(result), end="")
+    if not doc["ok"]:
+        print(f"validate: the model's physical values are not the documented ones ({len(doc['mismatches'])} "
+              "mismatches, above); exit code 1")
+        return 1
     return 0

@@ -63,7 +63,7 @@ def _watch(viewer_mod: ModuleType | Any, scenario: Any, ref: Any, name: str, spe
     divergence and singularity checks), one viewer frame's worth at a time.
     """
     from workbench.references.protocol import check_protocol, normalise
-    from workbench.sim.runner import Episode
+    from workbench.sim.runner import Episode, call_reference, reset_reference
 
     check_protocol(ref, name)
     episode = Episode(scenario)
@@ -71,14 +71,17 @@ def _watch(viewer_mod: ModuleType | Any, scenario: Any, ref: Any, name: str, spe
     dt = plant.dt
     n = int(round(scenario.duration_s / dt))
     loop.reset(episode.initial_state())
-    ref.reset(scenario)
+    failed = reset_reference(ref, name, scenario)  # a reference that raises: its status line, exit 1
+    if failed:
+        print(f"{name}: failed ({failed})")
+        return 1
     rate_hz = getattr(ref, "rate_hz", None)
     hold = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz else 1
     per_sync = max(1, int(round(SYNC_S * speed / dt)))
 
     def resample(k: int) -> Any:
         q, qdot = loop.state()
-        return normalise(ref(k * dt, q, qdot), name)
+        return normalise(call_reference(ref, name, k * dt, q, qdot), name)
 
     try:
         viewer = viewer_mod.launch_passive(plant.model, plant.data)

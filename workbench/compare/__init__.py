@@ -18,7 +18,8 @@ from workbench.compare.results import (
     TrainingCurve,
 )
 from workbench.compare.runner import add_optimality_gaps, compare, run
+from workbench.compare.scheduler import EpisodeInterrupted
 
 __all__ = ["DEFAULT_REFERENCES", "CompareConfig", "default_jobs", "metrics_csv", "sanitise", "resolve_references",
            "CompareResult", "EpisodeOutcome", "GainSettings", "ReferenceInfo", "RenderSummary", "RunSettings",
-           "TrainingCurve", "add_optimality_gaps", "compare", "run"]
+           "TrainingCurve", "add_optimality_gaps", "compare", "run", "EpisodeInterrupted"]

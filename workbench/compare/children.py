@@ -6,6 +6,8 @@ reads; a child that dies without writing is reported by the parent from its exit
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
 import signal
 import sys
 import traceback
@@ -14,6 +16,8 @@ from typing import Any
 
 from workbench.paper import PAPER_AMPLITUDE
 from workbench.scenario import Scenario
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def one_line(exc: BaseException) -> str:
@@ -28,21 +32,42 @@ def one_line(exc: BaseException) -> str:
 
 
 def _quiet_child() -> None:
-    """In a child: default Ctrl-C handling (the parent cleans up) and one thread per library.
+    """In a child: the parent's signal dispositions, death with the parent, one thread per library.
 
-    A crash is reported by the parent from the exit signal, so the fault handler's dump is off.
+    A signal the parent ignores (``trap '' INT``) stays ignored; one it handles in Python (Ctrl-C
+    raising ``KeyboardInterrupt``, SIGTERM while comparing) gets the default action, so the child
+    stops quietly while the parent cleans up.  A crash is reported by the parent from the exit
+    signal, so the fault handler's dump is off.
     """
     import faulthandler
 
     faulthandler.disable()
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, signal.SIG_DFL)
+    _die_with_parent()
     torch = sys.modules.get("torch")
     if torch is not None:
         try:
             torch.set_num_threads(1)
         except Exception:  # a torch that refuses is slower, not wrong
             pass
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this child when the comparison dies (a killed run leaves no episode running)."""
+    if not sys.platform.startswith("linux"):
+        return
+    parent = mp.parent_process()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    except (OSError, AttributeError):  # no prctl: the child runs on to its end, as before
+        return
+    if parent is not None and os.getppid() != parent.pid:  # the parent died before prctl took effect
+        os._exit(1)
 
 
 def _write_result(path: str, obj: dict[str, Any]) -> None:

@@ -1,9 +1,13 @@
-"""A comparison's outputs, all of them or none: staged in a hidden folder, then moved into place.
+"""A comparison's outputs, all of them or none: staged in a hidden folder, then swapped in as one set.
 
 Under ``out``: ``report.pdf``, ``metrics.json`` (one ``EpisodeMetrics.to_dict`` per episode,
 NaN written as ``null``), ``metrics.csv`` (the same, ``EpisodeMetrics.flat``), ``traces/*.npz``
 and, with ``video``, ``videos/*.mp4``.  An error or Ctrl-C (or SIGTERM) leaves the previous
-outputs untouched and no partial file behind.
+outputs untouched and no partial file behind; an unwritable path is refused before any work
+(:func:`check_outputs`) and a file-system error is one line (:class:`OutputError`, exit code 2).
+
+The staging folder ``out/.compare-*`` records its owner (pid, start time, host); the next run
+removes those whose owner is gone (a killed run).  :func:`install` swaps the whole set: see there.
 """
 
 from __future__ import annotations
@@ -14,7 +18,9 @@ import math
 import os
 import shutil
 import signal
+import socket
 import tempfile
+import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -23,11 +29,51 @@ from typing import Any
 import numpy as np
 
 from workbench.analysis.metrics import EpisodeMetrics
+from workbench.errors import UsageError
+from workbench.io import atomic_path, check_output_dir, check_output_file
 
 OUTPUT_FILES = ("report.pdf", "metrics.json", "metrics.csv")
 OUTPUT_DIRS = ("traces", "videos")
+#: everything under ``out`` that is ours, in the order the previous set goes aside (its index files first)
+OUTPUT_SET = OUTPUT_FILES + OUTPUT_DIRS
 #: the staging folder's scratch space (the children's result files, the frames), never installed
 WORK_DIR = ".work"
+STAGING_PREFIX = ".compare-"
+#: in the staging folder: ``pid start-time host`` of the process that owns it
+OWNER_FILE = "owner"
+#: a staging folder with no owner file (a run that is just starting, or an old version's) is stale after this [s]
+UNOWNED_STALE_S = 3600.0
+
+_replace = os.replace  # every move of the install goes through here (the tests watch it)
+
+
+class OutputError(UsageError):
+    """An output could not be written (a file-system error): one line, exit code 2, nothing installed."""
+
+
+def os_reason(exc: OSError) -> str:
+    """``strerror: 'path'`` of an ``OSError``, on one line."""
+    what = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__
+    return f"{what}: {str(exc.filename)!r}" if exc.filename else what
+
+
+def check_outputs(out: str | Path, json_path: str | Path | None) -> tuple[Path, Path | None]:
+    """Refuse, before any work, an ``--out`` or ``--json`` the run could not write (one line, exit 2).
+
+    ``--json`` may not lie inside a piece of the output set (``out/traces/...``, ``out/report.pdf``):
+    the install would replace it.  ``out/metrics.json`` itself is allowed (the same content).
+    """
+    out_p = check_output_dir(out, "--out")
+    json_p = check_output_file(json_path, "--json")
+    if json_p is not None:
+        try:
+            rel = json_p.resolve().relative_to(out_p.resolve())
+        except ValueError:
+            rel = None
+        if rel is not None and rel.parts and rel.parts[0] in OUTPUT_SET and rel != Path("metrics.json"):
+            raise UsageError(f"--json {str(json_path)!r} lies in {rel.parts[0]} under --out {str(out)!r}, "
+                             "which every run replaces: give a path outside the output set")
+    return out_p, json_p
 
 
 def sanitise(obj: Any) -> Any:
@@ -63,18 +109,27 @@ def metrics_csv(metrics: Iterable[EpisodeMetrics]) -> str:
 def staging_folder(out: Path) -> Iterator[Path]:
     """A hidden folder inside ``out`` to build the outputs in; always removed afterwards.
 
-    While it exists, SIGTERM cleans up like Ctrl-C; on an error a folder ``out`` that this
-    created (and that holds nothing else) is removed too.
+    Stale staging folders of runs that were killed are removed first.  While it exists, SIGTERM
+    cleans up like Ctrl-C; on an error a folder ``out`` that this created (and that holds nothing
+    else) is removed too.
     """
     created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".compare-", dir=out))
+    staging: Path | None = None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        remove_stale_staging(out)
+        staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+        (staging / OWNER_FILE).write_text(owner_record())
+    except OSError as exc:
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+        _remove_if_made(out, created, staging)
+        raise OutputError(f"--out {str(out)!r}: cannot make the output folder: {os_reason(exc)}") from None
     previous_term = _term_as_interrupt()
     try:
         yield staging
     except BaseException:
-        if created and out.exists() and not any(p for p in out.iterdir() if p != staging):
-            shutil.rmtree(out, ignore_errors=True)
+        _remove_if_made(out, created, staging)
         raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -82,11 +137,78 @@ def staging_folder(out: Path) -> Iterator[Path]:
             signal.signal(signal.SIGTERM, previous_term)
 
 
+def _remove_if_made(out: Path, created: bool, staging: Path | None) -> None:
+    if created and out.is_dir() and not any(p for p in out.iterdir() if p != staging):
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def _start_time(pid: int) -> str | None:
+    """The process's start time (clock ticks since boot, ``/proc/PID/stat``), or ``None`` where unknown."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def owner_record(pid: int | None = None) -> str:
+    """``pid start-time host`` of this process (the start time tells a reused pid apart)."""
+    pid = os.getpid() if pid is None else pid
+    return f"{pid} {_start_time(pid) or '-'} {socket.gethostname()}\n"
+
+
+def owner_alive(record: str) -> bool:
+    """Whether the process an :data:`OWNER_FILE` names still runs (another host's: assumed so)."""
+    parts = record.split()
+    pid = int(parts[0])
+    start = parts[1] if len(parts) > 1 and parts[1] != "-" else None
+    if len(parts) > 2 and parts[2] != socket.gethostname():
+        return True  # a folder shared between machines: not ours to judge
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive
+        pass
+    now = _start_time(pid)
+    if start is not None and now is not None and now != start:
+        return False  # the pid was reused
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def remove_stale_staging(out: Path) -> list[Path]:
+    """Remove ``out/.compare-*`` staging folders whose owning process is gone; returns them."""
+    removed = []
+    for d in out.glob(STAGING_PREFIX + "*"):
+        if d.is_symlink() or not d.is_dir():
+            continue
+        try:
+            stale = not owner_alive((d / OWNER_FILE).read_text())
+        except FileNotFoundError:
+            try:
+                stale = time.time() - d.stat().st_mtime > UNOWNED_STALE_S
+            except OSError:
+                continue
+        except (OSError, ValueError, IndexError):  # unreadable or foreign: leave it
+            continue
+        if stale:
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
 def _term_as_interrupt() -> Any:
-    """While comparing, SIGTERM cleans up like Ctrl-C; returns the handler to restore (or ``None``)."""
+    """While comparing, SIGTERM cleans up like Ctrl-C; returns the handler to restore (or ``None``).
+
+    A SIGTERM that whoever started us ignores stays ignored (and so it does in the episodes).
+    """
     import threading
 
     if threading.current_thread() is not threading.main_thread():
+        return None
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:
         return None
 
     def handler(signum: int, frame: Any) -> None:
@@ -96,23 +218,62 @@ def _term_as_interrupt() -> Any:
 
 
 def install(staging: Path, out: Path) -> None:
-    """Move the finished outputs from ``staging`` into ``out`` (folders first, the PDF last).
+    """Replace the output set under ``out`` (:data:`OUTPUT_SET`) by the one built in ``staging``.
+
+    The previous set goes aside into ``staging`` (index files first), then the new one moves in
+    (index files last), each piece by one ``rename`` on the same file system, so that a reader
+    sees the previous set, part of the new one or none, never pieces of both; pieces of the
+    previous set that the new one lacks (``videos/`` from an earlier ``--video``) leave with it.
+    On an error (or Ctrl-C) every move is undone.  One rename for the whole set would need our
+    outputs to be links into a versioned folder, or ``out`` itself swapped (it may hold files
+    that are not ours, ``reports/.gitkeep``, or be a shell's working folder).
 
     Temporary files are created private (0600); the outputs get the usual ``0666 & ~umask``.
     """
-    mask = os.umask(0)
-    os.umask(mask)
-    for f in staging.rglob("*"):
-        if f.is_file():
-            f.chmod(0o666 & ~mask)
-    for name in OUTPUT_DIRS:
-        src = staging / name
-        if not src.exists():
-            continue
-        dst = out / name
-        if dst.exists():
-            old = staging / f".old-{name}"
-            os.replace(dst, old)
-        os.replace(src, dst)
-    for name in ("metrics.csv", "metrics.json", "report.pdf"):
-        os.replace(staging / name, out / name)
+    try:
+        mask = os.umask(0)
+        os.umask(mask)
+        for f in staging.rglob("*"):
+            if f.is_file():
+                f.chmod(0o666 & ~mask)
+        aside = staging / ".previous"
+        aside.mkdir()
+        moved_aside: list[str] = []
+        moved_in: list[str] = []
+        try:
+            for name in OUTPUT_SET:
+                if os.path.lexists(out / name):
+                    _replace(out / name, aside / name)
+                    moved_aside.append(name)
+            for name in reversed(OUTPUT_SET):
+                if (staging / name).exists():
+                    _replace(staging / name, out / name)
+                    moved_in.append(name)
+        except BaseException:
+            for name in reversed(moved_in):
+                _undo(out / name, staging / name)
+            for name in reversed(moved_aside):
+                _undo(aside / name, out / name)
+            raise
+    except OSError as exc:
+        raise OutputError(f"--out {str(out)!r}: cannot install the outputs: {os_reason(exc)}") from None
+
+
+def _undo(src: Path, dst: Path) -> None:
+    try:
+        _replace(src, dst)
+    except OSError:  # nothing better to do than leave it where it is
+        pass
+
+
+def publish(staging: Path, out: Path, json_path: Path | None, json_text: str) -> None:
+    """Install the set (:func:`install`) and write the ``--json`` copy, prepared beforehand, once it is in."""
+    if json_path is None:
+        install(staging, out)
+        return
+    try:
+        with atomic_path(json_path) as tmp:
+            tmp.write_text(json_text)
+            install(staging, out)
+    except OSError as exc:
+        raise OutputError(f"--json {str(json_path)!r}: cannot write it: {os_reason(exc)}") from None

@@ -19,11 +19,21 @@ from pathlib import Path
 from workbench.analysis.metrics import finite
 from workbench.analysis.provenance import provenance
 from workbench.compare.config import CompareConfig
-from workbench.compare.outputs import WORK_DIR, install, metrics_csv, sanitise, staging_folder
+from workbench.compare.outputs import (
+    WORK_DIR,
+    OutputError,
+    check_outputs,
+    metrics_csv,
+    os_reason,
+    publish,
+    sanitise,
+    staging_folder,
+)
 from workbench.compare.references import resolve_references
 from workbench.compare.results import CompareResult, EpisodeOutcome
 from workbench.compare.scheduler import Scheduler
 from workbench.compare.settings import capture_settings
+from workbench.compare.warmup import warm_up
 
 
 def add_optimality_gaps(episodes: Sequence[EpisodeOutcome]) -> None:
@@ -51,6 +61,8 @@ def run(config: CompareConfig, staging: Path) -> CompareResult:
 
     t0 = time.perf_counter()
     refs = resolve_references(config.references)
+    if any(r.error is None for r in refs):
+        warm_up(config.base)  # compile here, once: the forked episodes inherit it and time none of it
     scheduler = Scheduler(config, staging, refs)
     scheduler.run()
     add_optimality_gaps(scheduler.episodes)
@@ -65,26 +77,31 @@ def run(config: CompareConfig, staging: Path) -> CompareResult:
 
 def compare(config: CompareConfig, out: str | Path = "reports", json_path: str | Path | None = None,
             build_report: Callable[[CompareResult, Path], None] | None = None) -> CompareResult:
-    """Run the comparison and write its outputs under ``out`` (all of them, or nothing)."""
-    from workbench.io import atomic_write_text, dumps
+    """Run the comparison and write its outputs under ``out`` (all of them, or nothing).
 
-    out = Path(out)
+    ``out`` and ``json_path`` are checked before anything runs; a file-system error while
+    writing or installing is an :class:`~workbench.compare.outputs.OutputError` (one line).
+    """
+    from workbench.io import dumps
+
+    out, json_file = check_outputs(out, json_path)
     with staging_folder(out) as staging:
         result = run(config, staging)
         records = sanitise(result.records())
-        (staging / "metrics.json").write_text(dumps(records))
-        (staging / "metrics.csv").write_text(metrics_csv(result.metrics()))
         if build_report is None:
             from workbench.report import build_report
-        if config.progress and sys.stderr.isatty():
-            sys.stderr.write("compare: writing the report ...\n")
-        t0 = time.perf_counter()
-        build_report(result, staging / "report.pdf")
-        result.report_s = time.perf_counter() - t0
+        try:
+            (staging / "metrics.json").write_text(dumps(records))
+            (staging / "metrics.csv").write_text(metrics_csv(result.metrics()))
+            if config.progress and sys.stderr.isatty():
+                sys.stderr.write("compare: writing the report ...\n")
+            t0 = time.perf_counter()
+            build_report(result, staging / "report.pdf")
+            result.report_s = time.perf_counter() - t0
+        except OSError as exc:
+            raise OutputError(f"--out {str(out)!r}: cannot write the outputs: {os_reason(exc)}") from None
         shutil.rmtree(staging / WORK_DIR, ignore_errors=True)
-        if json_path is not None:
-            atomic_write_text(json_path, dumps(records))
-        install(staging, out)
+        publish(staging, out, json_file, dumps(records))
         for e in result.episodes:
             if e.trace_path is not None:
                 e.trace_path = out / "traces" / e.trace_path.name

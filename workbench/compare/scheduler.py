@@ -6,11 +6,18 @@ of the interpreter — becomes that episode's ``status`` and ``reason`` and the 
 The filmstrip frames (and ``--video`` MP4s) are rendered by :mod:`workbench.sim.render` in
 child processes as soon as the episode they show has finished; the linearised analysis runs
 in a child beside the episodes.
+
+Every child has a wall-clock limit (:meth:`CompareConfig.episode_limit_s`): an episode past it
+is killed and marked ``timeout``.  The children keep the comparison's signal dispositions: where
+it ignores Ctrl-C (``trap '' INT``), so do they.  A child killed by an interrupting signal
+(:data:`INTERRUPTS`) that the comparison did not get itself ends the run as interrupted
+(:class:`EpisodeInterrupted`): nothing is installed over the previous outputs.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import re
 import signal
@@ -38,8 +45,32 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "reference"
 
 
+#: signals that stop a run from outside (Ctrl-C, kill, a closed terminal, Ctrl-\\), not a crash of its own
+INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+class EpisodeInterrupted(KeyboardInterrupt):
+    """A child was killed by an interrupting signal the comparison did not get: the run is not trusted."""
+
+
+def angle_text(q2_0: float) -> str:
+    """``+0.100`` where three decimals are exact, else every digit the float needs (``+0.1004``).
+
+    Distinct angles get distinct names; the usual ones keep their short name.
+    """
+    text = f"{q2_0:+.3f}"
+    return text if float(text) == q2_0 else f"{q2_0:+}"
+
+
 def episode_stem(name: str, q2_0: float) -> str:
-    return f"{slug(name)}_q2_{q2_0:+.3f}"
+    return f"{slug(name)}_q2_{angle_text(q2_0)}"
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
 
 
 @dataclass
@@ -52,6 +83,9 @@ class _Task:
     episode: EpisodeOutcome | None = None
     job_path: Path | None = None
     slot: int = 0
+    started: float = 0.0  # time.monotonic() at its start
+    limit_s: float = math.inf  # wall-clock limit
+    killed: bool = False  # by us (its time limit)
 
 
 class Scheduler:
@@ -85,9 +119,15 @@ class Scheduler:
     def plan(self) -> None:
         scenarios = self.config.scenarios()
         runnable: list[tuple[EpisodeOutcome, int]] = []
+        stems: set[str] = set()
         for ref in self.refs:
             for i, sc in enumerate(scenarios):
-                stem = episode_stem(ref.name, sc.q2_0)
+                stem = base = episode_stem(ref.name, sc.q2_0)
+                n = 1
+                while stem in stems:  # names that slug alike ("a b", "a_b")
+                    n += 1
+                    stem = f"{base}-{n}"
+                stems.add(stem)
                 if ref.error is not None:
                     m = EpisodeMetrics.failed(ref.name, sc, "failed", ref.error, PAPER_AMPLITUDE)
                     self.episodes.append(EpisodeOutcome(ref, sc, i, stem, m))
@@ -99,9 +139,11 @@ class Scheduler:
         self.progress = self.ctx.Array("d", max(1, len(runnable)), lock=False)
         self.total_sim = sum(e.scenario.duration_s for e, _ in runnable)
         if runnable and self.config.analysis:
-            self.pending.append(_Task("analysis", "analysis", self._start_analysis))
+            self.pending.append(_Task("analysis", "analysis", self._start_analysis,
+                                      limit_s=self.config.helper_limit_s(self.config.base)))
         for e, slot in runnable:
-            self.pending.append(_Task("episode", e.stem, self._starter(e, slot), episode=e, slot=slot))
+            self.pending.append(_Task("episode", e.stem, self._starter(e, slot), episode=e, slot=slot,
+                                      limit_s=self.config.episode_limit_s(e.scenario)))
 
     def _starter(self, e: EpisodeOutcome, slot: int) -> Callable[[], Any]:
         def start() -> Any:
@@ -126,15 +168,16 @@ class Scheduler:
         p = task.handle
         slot = task.slot
         result_file = self.work / f"{e.stem}.json"
-        if result_file.exists():
+        if result_file.exists():  # written atomically, after the trace: complete (even if it ran out of time just then)
             res = json.loads(result_file.read_text())
+        elif task.killed:
+            res = {"ok": False, "status": "timeout",
+                   "reason": f"no result within {task.limit_s:g} s (the episode's time limit, --episode-timeout)"}
         else:
             code = p.exitcode
+            self._check_interrupted(code, f"episode {e.stem}")
             if code is not None and code < 0:
-                try:
-                    why = f"killed by signal {signal.Signals(-code).name}"
-                except ValueError:
-                    why = f"killed by signal {-code}"
+                why = f"killed by signal {_signal_name(-code)}"
             else:
                 why = f"exited with code {code}"
             res = {"ok": False, "status": "crashed", "reason": f"the episode's process {why}"}
@@ -148,6 +191,12 @@ class Scheduler:
         self.done_sim += e.scenario.duration_s
         if self.progress is not None:
             self.progress[slot] = 0.0
+
+    @staticmethod
+    def _check_interrupted(code: int | None, what: str) -> None:
+        """A child killed by an interrupting signal we did not send ends the run (nothing is installed)."""
+        if code is not None and code < 0 and -code in INTERRUPTS:
+            raise EpisodeInterrupted(f"{what} was killed by {_signal_name(-code)}")
 
     def _queue_render(self, e: EpisodeOutcome) -> None:
         cfg = self.config
@@ -181,6 +230,10 @@ class Scheduler:
         proc.stderr and proc.stderr.close()
         e = task.episode
         assert e is not None and task.backend is not None
+        if task.killed:
+            e.render_error = f"rendering took longer than {task.limit_s:g} s (stopped)"
+            return
+        self._check_interrupted(proc.returncode, f"the rendering of {e.stem}")
         if proc.returncode == 0:
             self.render.backend = task.backend
             frames_out = self.work / f"{e.stem}.frames.npz"
@@ -202,8 +255,13 @@ class Scheduler:
             self._finish_episode(task)
         elif task.kind == "analysis":
             f = self.work / "analysis.json"
-            res = json.loads(f.read_text()) if f.exists() else {"ok": False, "reason": "the analysis process "
-                                                                f"exited with code {task.handle.exitcode}"}
+            if f.exists():
+                res = json.loads(f.read_text())
+            elif task.killed:
+                res = {"ok": False, "reason": f"no result within {task.limit_s:g} s (stopped)"}
+            else:
+                self._check_interrupted(task.handle.exitcode, "the analysis")
+                res = {"ok": False, "reason": f"the analysis process exited with code {task.handle.exitcode}"}
             self.analysis = res.get("analysis") if res.get("ok") else {"error": res.get("reason", "")}
         else:
             self._finish_render(task)
@@ -250,15 +308,20 @@ class Scheduler:
                         task = self.render_pending.pop(0)
                         if not self._start_render(task):
                             continue
+                        task.limit_s = self.config.helper_limit_s(task.episode.scenario)  # type: ignore[union-attr]
                         render_t0 = render_t0 or time.perf_counter()
+                    task.started = time.monotonic()
                     self.running.append(task)
                 if not self.running:
                     break
+                now = time.monotonic()
+                wait_s = min([0.25] + [max(0.0, t.started + t.limit_s - now) for t in self.running])
                 handles = [t.handle.sentinel for t in self.running if t.kind != "render"]
                 if handles:
-                    mp_wait(handles, timeout=0.25)
+                    mp_wait(handles, timeout=wait_s)
                 else:
-                    time.sleep(0.05)
+                    time.sleep(min(wait_s, 0.05))
+                self._stop_overdue()
                 for task in [t for t in self.running if self._done(t)]:
                     self.running.remove(task)
                     if task.kind != "render":
@@ -266,27 +329,50 @@ class Scheduler:
                     self._finish(task)
                 self._update_bar()
         finally:
-            for task in self.running:
-                self._kill(task)
+            self._kill_all(self.running)
             self.bar.close()
         if render_t0 is not None:
             self.render.wall_s = time.perf_counter() - render_t0
         if self.render.backend:
             self.render.backend_description = rendermod.describe_backend(self.render.backend)
 
-    @staticmethod
-    def _kill(task: _Task) -> None:
-        h = task.handle
-        try:
-            if task.kind == "render":
-                h.kill()
-                h.wait(timeout=5)
-            else:
-                h.terminate()
-                h.join(timeout=5)
-                if h.exitcode is None:
-                    h.kill()
-                    h.join()
-        except Exception:  # already gone
-            pass
+    def _stop_overdue(self) -> None:
+        """Kill every child past its time limit; it is then finished as ``timeout``."""
+        now = time.monotonic()
+        for task in self.running:
+            if not task.killed and now - task.started > task.limit_s and not self._done(task):
+                task.killed = True
+                try:
+                    task.handle.kill()  # SIGKILL: a reference may ignore or handle anything gentler
+                except Exception:  # already gone
+                    pass
+                if task.kind == "render":
+                    task.handle.wait()
+                else:
+                    task.handle.join()
 
+    @staticmethod
+    def _kill_all(tasks: list[_Task]) -> None:
+        """Stop the children still running: SIGTERM, then SIGKILL for those still there after 5 s."""
+        for task in tasks:
+            try:
+                task.handle.terminate()
+            except Exception:  # already gone
+                pass
+        deadline = time.monotonic() + 5.0
+        for task in tasks:
+            h = task.handle
+            try:
+                if task.kind == "render":
+                    try:
+                        h.wait(timeout=max(0.0, deadline - time.monotonic()))
+                    except Exception:
+                        h.kill()
+                        h.wait()
+                else:
+                    h.join(timeout=max(0.0, deadline - time.monotonic()))
+                    if h.exitcode is None:
+                        h.kill()
+                        h.join()
+            except Exception:  # already gone
+                pass

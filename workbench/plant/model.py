@@ -52,9 +52,12 @@ class Plant:
     path: Path | None = None  # the MJCF file it was loaded from (None: built in memory)
 
     def __post_init__(self) -> None:
+        from workbench.plant.checks import check_model
+
         m = self.model
-        if m.nv != NV or m.nq != NV:
-            raise UsageError(f"model has nq={m.nq}, nv={m.nv}; the SAM plant needs 10 hinges")
+        lim = self.platform_limits
+        check_model(m, str(self.path) if self.path else "(built in memory)", KINOVA_TORQUE_LIMIT,
+                    (lim.force_N, lim.force_N, lim.torque_Nm))
         self.data = mujoco.MjData(m)
         self.scratch = mujoco.MjData(m)
         self.ee_site = m.site("end_effector").id
@@ -75,9 +78,20 @@ class Plant:
     @classmethod
     def load(cls, path: str | os.PathLike | None = None,
              platform_limits: PlatformLimits | None = None) -> Plant:
-        """Load the MJCF (default: ``models/sam.xml``)."""
+        """Load the MJCF (default ``models/sam.xml`` or ``WORKBENCH_MODEL``) and check it.
+
+        A missing or unparsable file, or a model of the wrong structure (:mod:`~workbench.plant.checks`):
+        a one-line :class:`UsageError`.
+        """
         path = Path(path or default_model_path())
-        model = mujoco.MjModel.from_xml_path(str(path))
+        if not path.is_file():
+            where = " (WORKBENCH_MODEL)" if os.environ.get("WORKBENCH_MODEL") and path == default_model_path() else ""
+            raise UsageError(f"model {str(path)!r}{where} " + ("is a folder: expected an MJCF file" if path.is_dir()
+                                                             else "does not exist"))
+        try:
+            model = mujoco.MjModel.from_xml_path(str(path))
+        except ValueError as exc:  # MuJoCo's parse/compile error, on several lines
+            raise UsageError(f"model {path}: MuJoCo cannot load it: {' '.join(str(exc).split())}") from None
         return cls(model, platform_limits or PlatformLimits(), path)
 
     @property

@@ -9,11 +9,20 @@ import numpy as np
 from workbench.scenario import Scenario
 
 
+def _number(name: str, value: object) -> float:
+    """``value`` as a finite float, or a ``ValueError`` naming the option (nan and inf are refused)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} = {value!r}: expected a number")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} = {value!r}: expected a finite number")
+    return float(value)
+
+
 class Hold:
     """Hold the home pose: ``q5_ref, q7_ref`` = their home values."""
 
     def __init__(self, q5: float = 0.0, q7: float = 0.0) -> None:
-        self.q5, self.q7 = float(q5), float(q7)
+        self.q5, self.q7 = _number("q5", q5), _number("q7", q7)
 
     def reset(self, scenario: Scenario) -> None:
         return None
@@ -31,6 +40,8 @@ class Sine:
 
     def __init__(self, frequency_hz: float = 0.5, amplitude_rad: float = 0.3,
                  phase_rad: float = math.pi / 2, ramp_s: float = 1.0) -> None:
+        frequency_hz, amplitude_rad = _number("frequency_hz", frequency_hz), _number("amplitude_rad", amplitude_rad)
+        phase_rad, ramp_s = _number("phase_rad", phase_rad), _number("ramp_s", ramp_s)
         if not (0.0 < frequency_hz <= 20.0):
             raise ValueError(f"frequency_hz = {frequency_hz!r}: allowed range is (0, 20] Hz")
         if not (0.0 <= amplitude_rad <= 2.0):

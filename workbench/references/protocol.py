@@ -2,7 +2,8 @@
 
 A reference is any object with
 
-* ``reset(self, scenario) -> None`` — called once before an episode;
+* ``reset(self, scenario) -> None`` — called once before an episode (``scenario.seed`` is the
+  seed for anything random the reference does: the same seed, the same episode);
 * ``__call__(self, t, q, qdot)`` — ``t`` in seconds, ``q`` and ``qdot`` the 10 generalised
   coordinates in the paper's order ``q1..q10`` (numpy arrays, read-only copies); it returns
   ``(q5_ref, q7_ref)`` in radians, or, for feedforward, either a mapping
@@ -22,6 +23,11 @@ comparison reads them; it never guesses a role from a reference's name):
   ``metadata.json`` beside the CSV where there is one.
 
 The workbench, not the reference, shapes what it returns (:mod:`workbench.references.shaping`).
+A reference whose ``reset`` or ``__call__`` raises ends its episode with status ``failed`` and
+the exception, with the reference's file and line, as the reason (:mod:`workbench.sim.runner`);
+a :class:`~workbench.errors.UsageError` it raises (say, a missing cached solution) is bad input
+(one line, exit code 2), and so is an option its constructor refuses with a ``ValueError`` or
+``TypeError`` (:func:`workbench.references.make`).
 """
 
 from __future__ import annotations

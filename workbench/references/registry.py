@@ -6,9 +6,11 @@ baselines register theirs, and any installed package can add its own).
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import importlib.util
 import inspect
+import numbers
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -76,23 +78,57 @@ def resolve(spec: str) -> type:
         if path_part.endswith(".py") or "/" in path_part or "\\" in path_part:
             return _load_file_class(spec)
         return _load_module_class(spec)
+    names = available()
+    close = difflib.get_close_matches(spec, names, n=1, cutoff=0.6)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
     raise ReferenceProtocolError(
-        f"unknown reference {spec!r}: allowed are {', '.join(available())}, module:Class or file.py:Class")
+        f"unknown reference {spec!r}{hint}: allowed are {', '.join(names)}, module:Class or file.py:Class")
 
+
+
+def _check_options(spec: str, cls: type, options: dict[str, Any]) -> None:
+    """Refuse, by name, an option the constructor does not take, or text where its default is a number."""
+    try:
+        params = inspect.signature(cls).parameters
+    except (TypeError, ValueError):  # no signature to read: the constructor itself decides
+        return
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return
+    named = [n for n, p in params.items() if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    for key, value in options.items():
+        if key not in named:
+            close = difflib.get_close_matches(key, named, n=1, cutoff=0.5)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ReferenceProtocolError(f"reference {spec!r} has no option {key!r}{hint}: its options are "
+                                         f"{', '.join(named) if named else 'none'}")
+        default = params[key].default
+        if (isinstance(value, str) and isinstance(default, numbers.Real) and not isinstance(default, bool)):
+            raise ReferenceProtocolError(f"reference {spec!r}: option {key} = {value!r} is not a number "
+                                         f"(its default is {default!r})")
 
 
 def make(spec: str | Any, **options: Any) -> Any:
-    """Instantiate and check a reference from a spec string (or check an instance)."""
+    """Instantiate and check a reference from a spec string (or check an instance).
+
+    Its options are checked against the constructor's signature (an unknown name, text for a
+    number), and a ``ValueError``/``TypeError`` the constructor raises on them becomes a
+    :class:`ReferenceProtocolError` naming the reference and its message (one line, exit 2).
+    """
     if not isinstance(spec, str):
         check_protocol(spec, type(spec).__name__)
         return spec
     cls = resolve(spec)
     if not inspect.isclass(cls):
         raise ReferenceProtocolError(f"reference {spec!r} is not a class")
+    _check_options(spec, cls, options)
     try:
         obj = cls(**options)
-    except TypeError as exc:
-        raise ReferenceProtocolError(f"reference {spec!r} cannot be built with options {options}: {exc}") from None
+    except ReferenceProtocolError:
+        raise
+    except (TypeError, ValueError) as exc:
+        shown = ", ".join(f"{k}={v!r}" for k, v in options.items()) or "no options"
+        raise ReferenceProtocolError(f"reference {spec!r} refused its options ({shown}): "
+                                     f"{' '.join(str(exc).split())}") from None
     check_protocol(obj, repr(spec))
     return obj
 

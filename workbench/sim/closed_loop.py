@@ -1,11 +1,14 @@
 """The closed loop: the one stepper of everything that steps (the episode runner, the Gymnasium env).
 
 Each control step (:meth:`ClosedLoop.advance`): stop if the state diverged; the reference
-sample (held, or resampled every ``hold`` steps); the shaping
+sample (held, or resampled every ``hold`` steps; a resampler may end the episode by raising
+:class:`EpisodeStop`); the shaping
 (:class:`~workbench.references.shaping.FastReferenceLimiter`: bounds, rate); ``mj_step1`` ->
 controller -> ``mj_step2`` (stop if the hierarchy is singular); then one compiled call does
 the step's bookkeeping: the record row (:data:`workbench.sim.trace.RECORD`), the peak
-``|q2|``, the task-1 maxima and the divergence check of the new state.
+``|q2|``, the task-1 maxima, the divergence check of the new state and MuJoCo's warning
+counters (``MjData.warning``: a bad ``qacc``, say, on which MuJoCo resets the state and goes
+on; that reset state is finite and slow, so only the counter tells).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from numba import njit
 
 from workbench.control.layout import JIT, O_E1, O_TAU, O_UP
 from workbench.control.types import SingularJacobian, TaskReference
+from workbench.errors import WorkbenchError
 from workbench.plant.model import NV, Q2, Q5, Q7, Plant
 from workbench.references.protocol import ElbowSample
 from workbench.references.shaping import FastReferenceLimiter
@@ -28,6 +32,29 @@ from workbench.sim.trace import RECORD, RECORD_WIDTH
 
 #: |qdot| beyond which the episode is declared diverged [rad/s]
 DIVERGENCE_SPEED = 100.0
+#: what the bookkeeping kernel returns: the new state is fine, diverged, or MuJoCo warned during the step
+_FINE, _DIVERGED, _WARNED = 0, 1, 2
+#: MuJoCo's warnings, as ``MjData.warning`` indexes them, in words
+_WARNINGS = {
+    "mjWARN_INERTIA": "an inertia matrix too close to singular",
+    "mjWARN_CONTACTFULL": "too many contacts",
+    "mjWARN_CNSTRFULL": "too many constraints",
+    "mjWARN_BADQPOS": "nan, inf or a huge value in qpos",
+    "mjWARN_BADQVEL": "nan, inf or a huge value in qvel",
+    "mjWARN_BADQACC": "nan, inf or a huge value in qacc",
+    "mjWARN_BADCTRL": "nan, inf or a huge value in ctrl",
+}
+
+
+class EpisodeStop(WorkbenchError):
+    """Raised by :meth:`ClosedLoop.advance`'s ``resample`` to end the episode with ``status`` and ``reason``.
+
+    The step it was raised at is not taken: the episode ends at the state it started from.
+    """
+
+    def __init__(self, status: str, reason: str) -> None:
+        super().__init__(reason)
+        self.status, self.reason = status, reason
 
 
 @njit(**JIT)
@@ -74,8 +101,12 @@ def _layout(ee_site: int) -> np.ndarray:
 @njit(**JIT)
 def _record(rec: np.ndarray, k: int, lay: np.ndarray, bk: np.ndarray, buf: np.ndarray, cond: float,
             ref_raw: np.ndarray, ref_cmd: np.ndarray, site_xmat: np.ndarray, energy: np.ndarray,
-            qfrc_actuator: np.ndarray, actuator_force: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> bool:
-    """The bookkeeping of step ``k`` after ``mj_step2``; returns whether the new state diverged.
+            qfrc_actuator: np.ndarray, actuator_force: np.ndarray, qpos: np.ndarray, qvel: np.ndarray,
+            warnings: np.ndarray, warnings0: np.ndarray) -> int:
+    """The bookkeeping of step ``k`` after ``mj_step2``; returns ``_FINE``, ``_DIVERGED`` or ``_WARNED``.
+
+    ``_WARNED``: one of MuJoCo's warning counters ``warnings`` went past its count ``warnings0``
+    at the episode's start during this step (MuJoCo may then have reset the state).
 
     Writes row ``k`` of ``rec`` and the new state into row ``k + 1`` (where ``rec`` has them; an
     empty ``rec`` records nothing), and updates the peak ``|q2|`` and the task-1 maxima in ``bk``.
@@ -127,7 +158,10 @@ def _record(rec: np.ndarray, k: int, lay: np.ndarray, bk: np.ndarray, buf: np.nd
             for i in range(NV):
                 nxt[o + i] = qpos[i]
                 nxt[od + i] = qvel[i]
-    return _diverged(qpos, qvel, bk[_B_LIMIT])
+    for i in range(warnings.shape[0]):
+        if warnings[i] != warnings0[i]:
+            return _WARNED
+    return _DIVERGED if _diverged(qpos, qvel, bk[_B_LIMIT]) else _FINE
 
 
 _NO_RECORD = np.zeros((0, RECORD_WIDTH))
@@ -152,6 +186,8 @@ class ClosedLoop:
         self.scenario = scenario or Scenario()
         self.model, self.data = plant.model, plant.data
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl  # fixed buffers
+        self._warnings = self.data.warning.number  # a view of MuJoCo's warning counters
+        self._warnings0 = self._warnings.copy()  # their counts at the episode's start
         self._lay = _layout(plant.ee_site)
         self._bk = np.zeros(_B_LEN)
         self._bk[_B_VEQ], self._bk[_B_LIMIT], self._bk[_B_TWO] = v_eq, DIVERGENCE_SPEED, 2.0
@@ -175,6 +211,7 @@ class ClosedLoop:
         d.qpos[:] = q
         d.qvel[:] = 0.0 if qdot is None else qdot
         mujoco.mj_forward(m, d)
+        self._warnings0[:] = self._warnings  # a warning from here on ends the episode
         self.controller.reset()  # e.g. a warm-started iteration in the fast implementation
         self.limiter = FastReferenceLimiter(self.scenario, self.plant.dt, d.qpos[[Q5, Q7]])
         self.k = 0
@@ -225,8 +262,10 @@ class ClosedLoop:
         from :meth:`reset`) that is a multiple of ``hold`` (zero-order hold).  ``record``: the
         episode's record (rows indexed by ``k``, :data:`~workbench.sim.trace.RECORD`'s columns,
         row ``k`` holding the state at step ``k`` before it is taken).  ``progress(k)`` is called every
-        1000 steps.  A diverged state (checked before every step and of the state reached) or
-        a singular hierarchy ends the episode: ``status`` and ``reason`` say which and when.
+        1000 steps.  A diverged state (checked before every step and of the state reached), a
+        warning of MuJoCo's during a step (``diverged``, the warning named: the state it left is
+        not kept), a singular hierarchy, or an :class:`EpisodeStop` raised by ``resample``
+        (its status) ends the episode: ``status`` and ``reason`` say which and when.
         """
         if self.limiter is None:
             raise RuntimeError("call reset() before advance()")
@@ -239,33 +278,48 @@ class ClosedLoop:
         limit_step, step, record_step = self.limiter.step, self.step, _record
         qpos, qvel = self._qpos, self._qvel
         qfrc_actuator, actuator_force, site_xmat, energy = d.qfrc_actuator, d.actuator_force, d.site_xmat, d.energy
+        warnings, warnings0 = self._warnings, self._warnings0
         # the state may have been set from outside since the last step
-        diverged = bool(_diverged(qpos, qvel, DIVERGENCE_SPEED))
+        code = _DIVERGED if _diverged(qpos, qvel, DIVERGENCE_SPEED) else _FINE
         bk[_B_NEXT] = abs(float(qpos[Q2]))
         k0 = k = self.k
         for k in range(k0, k0 + steps):
-            if diverged:
+            if code:
                 break
-            if resample is not None and k % hold == 0:
-                sample = resample(k)
-            cmd = limit_step(sample)
             try:
+                if resample is not None and k % hold == 0:
+                    sample = resample(k)
+                cmd = limit_step(sample)
                 out = step(cmd)
             except SingularJacobian as exc:
                 bk[_B_PEAK] = max(bk[_B_PEAK], bk[_B_NEXT])  # the step started from the current state
                 self._stop("singular", f"{exc}", k)
                 break
+            except EpisodeStop as stop:  # the step was not taken
+                self._stop(stop.status, stop.reason, k)
+                break
             buf = out.as_buffer()  # the output in the compiled controller's buffer layout
-            diverged = record_step(rec, k, lay, bk, buf, float(out.cond), sample.q, cmd.q, site_xmat, energy,
-                                   qfrc_actuator, actuator_force, qpos, qvel)
+            code = record_step(rec, k, lay, bk, buf, float(out.cond), sample.q, cmd.q, site_xmat, energy,
+                               qfrc_actuator, actuator_force, qpos, qvel, warnings, warnings0)
             if progress is not None and k % 1000 == 999:
                 progress(k + 1)
         else:
             k = k0 + steps  # all taken
         self.k = k
-        if diverged and self.status == "ok":
-            self._stop("diverged", f"|qdot| exceeded {DIVERGENCE_SPEED} rad/s", k)
+        if code and self.status == "ok":
+            self._stop("diverged", self._warning() if code == _WARNED else
+                       f"|qdot| exceeded {DIVERGENCE_SPEED} rad/s", k)
         return k - k0
+
+    def _warning(self) -> str:
+        """The MuJoCo warnings raised since the episode's start, in words."""
+        parts = []
+        for i, name in enumerate(mujoco.mjtWarning.__members__):
+            if i < len(self._warnings) and self._warnings[i] != self._warnings0[i]:
+                info = int(self.data.warning[i].lastinfo)
+                where = f" (dof {info}: q{info + 1})" if name.startswith("mjWARN_BADQ") and 0 <= info < NV else ""
+                parts.append(f"{name}: {_WARNINGS.get(name, 'a warning')}{where}")
+        return f"MuJoCo warned ({'; '.join(parts)}): the simulation is unstable; the state it left is not kept"
 
     def _stop(self, status: str, why: str, k: int) -> None:
         self.status, self.reason = status, f"{why} at t = {k * self.plant.dt:.3f} s"

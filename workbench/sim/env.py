@@ -24,7 +24,9 @@
 * a singular hierarchy (``cond(J_bar)`` past the limit) or a diverged state terminates the
   episode (``info["status"]`` says which), the time limit truncates it;
 * optional domain randomisation (:class:`Randomisation`): body masses and inertias, cable
-  length, Gaussian sensor noise on the observation.
+  length, Gaussian sensor noise on the observation;
+* the seed: ``reset(seed=...)``, or on the first reset without one ``scenario.seed``, seeds the
+  generator of the drawn initial angles, the randomisation and the noise.
 
 Why 10 Hz by default: the swing's period is about 2.5 s, so 10 Hz gives ~25 decisions per
 period, ample to pump in phase; the reference rate limit (1.2 rad/s) lets a held command move
@@ -231,7 +233,14 @@ class SwingUpEnv(gym.Env):
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        """Start at rest with task 1 satisfied; ``options={"q2_0": x}`` overrides the initial angle."""
+        """Start at rest with task 1 satisfied; ``options={"q2_0": x}`` overrides the initial angle.
+
+        ``seed`` seeds the generator of the drawn initial angles, randomisation and noise; the
+        first reset without one uses ``scenario.seed`` (so an environment is reproducible by
+        default; Gymnasium would draw from the OS), later ones go on with the generator.
+        """
+        if seed is None and self._np_random is None:
+            seed = self.scenario.seed
         super().reset(seed=seed)
         drawn = self._randomise_dynamics() if self.randomisation.dynamics else {}
         if options and options.get("q2_0") is not None:
