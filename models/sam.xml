@@ -1,13 +1,18 @@
 <!--
   Suspended aerial manipulator (SAM): a cable-suspended planar-thrust platform carrying a
-  7-DoF Kinova Gen3 arm.  Facts: ../shared/spec/plant.md (paper sections 2 and 5).
+  7-DoF Kinova Gen3 arm.  Facts and conventions: docs/plant.md (paper sections 2 and 5).
 
   Generalised coordinates, in the paper's order:
     q1 (z), q2 (y, the swing-up axis), q3 (x): three nested hinges at the suspension point;
     q4..q10: Kinova joint_1..joint_7.
   The arm's base_link is mounted 0.10 m below the platform's centre, flipped to point down
-  (a half turn about x).  With that flip q5, q7 and q9 turn about world -y at the home pose
-  while q2 turns about +y.
+  (a half turn about x), and offset -23.04118 mm along y: the home pose's wrist, bent out of the
+  swing plane, would put the system's centre of mass 15.1 mm off the swing plane (1.85 N m of
+  gravity torque on q3, held by a constant F_y); the offset puts it back in the plane, so the
+  platform hangs level and holding the home pose at rest takes no wrench.  The offset is the
+  root of g(q_home)[q3] = 0 (docs/plant.md); elbow and wrist motions about the y-parallel axes
+  keep it there along the whole planar swing.  With the flip q5, q7 and q9 turn about world -y
+  at the home pose while q2 turns about +y.
   Platform wrench u_p = (F_x, F_y, tau_z) acts through a site transmission on `platform_site`
   (paper eq. 1: tau_p = J_u^T u_p).  Arm motors have Kinova's torque limits as force ranges.
   Contacts are off; the timestep is 1 ms (1 kHz control, paper section 5).
@@ -64,7 +69,7 @@
         <site name="platform_site" pos="0 0 0" size="0.02"/>
 
         <!-- Kinova Gen3, base pointing down, 0.10 m below the platform's centre -->
-        <body name="base_link" pos="0 0 -0.10" quat="0 1 0 0">
+        <body name="base_link" pos="0 -0.02304118 -0.10" quat="0 1 0 0">
           <inertial pos="-0.000648 -0.000166 0.084487" mass="1.697"
                     diaginertia="0.00462407 0.00449437 0.00207755"
                     quat="0.999294 0.00139618 -0.0118387 0.035636"/>

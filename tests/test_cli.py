@@ -129,8 +129,8 @@ def test_simulate_json_records_the_scenario_and_the_saturation(tmp_path) -> None
                  "--json", str(out)]) == 0
     m = json.loads(out.read_text())
     assert m["scenario"] == {"q2_0": 0.1, "duration_s": 0.2, "mode": "passive", "limits": "paper", "ref_min": -1.0,
-                             "ref_max": 1.0, "rate_limit": 0.8, "seed": 5, "platform_force_N": 20.0,
-                             "platform_torque_Nm": 2.0}
+                             "ref_max": 1.0, "rate_limit": 0.8, "accel_limit": 10.0, "seed": 5,
+                             "platform_force_N": 20.0, "platform_torque_Nm": 2.0}
     assert m["limits"]["wrench_saturated_fraction"] == 0.0 == m["limits"]["any_saturated_fraction"]
 
 

@@ -218,8 +218,8 @@ def test_csv_is_the_json_flattened(small) -> None:
 #: one episode's metrics as ``workbench simulate`` writes them: keys and nesting (the spec of metrics.json)
 CORE_SCHEMA = {
     "reference": None, "scenario": {"q2_0": None, "duration_s": None, "mode": None, "limits": None, "ref_min": None,
-                                    "ref_max": None, "rate_limit": None, "seed": None, "platform_force_N": None,
-                                    "platform_torque_Nm": None},
+                                    "ref_max": None, "rate_limit": None, "accel_limit": None, "seed": None,
+                                    "platform_force_N": None, "platform_torque_Nm": None},
     "status": None, "reason": None, "peak_q2_rad": None, "q2_at_end_rad": None, "energy_gain_J": None,
     "task1": {"y_e_max_mm": None, "y_e_rms_mm": None, "orientation_max_mrad": None, "orientation_rms_mrad": None,
               "yaw_max_mrad": None, "yaw_rms_mrad": None},
@@ -235,7 +235,7 @@ COMPARED_SCHEMA = CORE_SCHEMA | {"time_to_reach": {"amplitude_rad": None, "t_s":
 #: the header of metrics.csv, in order
 CSV_COLUMNS = [
     "reference", "scenario.q2_0", "scenario.duration_s", "scenario.mode", "scenario.limits", "scenario.ref_min",
-    "scenario.ref_max", "scenario.rate_limit", "scenario.seed", "scenario.platform_force_N",
+    "scenario.ref_max", "scenario.rate_limit", "scenario.accel_limit", "scenario.seed", "scenario.platform_force_N",
     "scenario.platform_torque_Nm", "status", "reason",
     "peak_q2_rad", "q2_at_end_rad", "energy_gain_J", "task1.y_e_max_mm", "task1.y_e_rms_mm",
     "task1.orientation_max_mrad", "task1.orientation_rms_mrad", "task1.yaw_max_mrad", "task1.yaw_rms_mrad",

@@ -9,7 +9,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from workbench.control import SingularJacobian
-from workbench.plant.model import NV, Q2, Q5, Q7
+from workbench.plant.model import NV, Q2
+from workbench.references.protocol import ElbowSample
+from workbench.references.shaping import make_shaper
 from workbench.scenario import Scenario
 from workbench.sim.env import (
     ENV_ID,
@@ -117,13 +119,19 @@ def test_bookkeeping_matches_the_trace(env: SwingUpEnv) -> None:
         assert info["yaw_max_mrad"] == 1e3 * np.abs(e1[:, 4]).max()
 
 
-def test_actions_pass_through_the_reference_limiter(env: SwingUpEnv) -> None:
+def test_actions_pass_through_the_reference_shaping(env: SwingUpEnv) -> None:
+    """An action is shaped as any reference's sample is: the scenario's shaper, from the home pose."""
     env.reset(seed=0)
     env.step(np.array([1.0, -1.0]))
-    # 1.2 rad/s for one agent period (0.05 s) from the home pose
-    step = SHORT.rate_limit * env.hold_steps * env.dt
-    assert env.limiter.q == pytest.approx([step, -step], abs=1e-12)
-    assert abs(env.plant.data.qpos[Q5]) <= step and abs(env.plant.data.qpos[Q7]) <= step
+    shaper = make_shaper(SHORT, env.dt, np.zeros(2))
+    for _ in range(env.hold_steps):
+        cmd = shaper.step(ElbowSample(np.array([1.0, -1.0])))
+    assert np.array_equal(env.limiter.q, shaper.q)
+    assert np.array_equal(cmd.q[[1, 3]], shaper.q)
+    # from rest, within the acceleration bound: |q| <= a t^2 / 2 after t = one agent period
+    t = env.hold_steps * env.dt
+    assert np.all(np.abs(env.limiter.q) <= 0.5 * SHORT.accel_limit * t * t + 1e-12)
+    assert np.all(np.abs(env.limiter.q) > 0.0)
 
 
 def test_paper_reward_and_initial_state(env: SwingUpEnv) -> None:

@@ -22,7 +22,7 @@ from workbench.control.layout import O_CTRL, O_E1, O_TAU, O_UP
 from workbench.plant.model import NV, Q2, Q5, Q7, Plant
 from workbench.plant.tasks import M1, euler_xyz
 from workbench.references import ElbowSample, Hold, ReferenceLimiter, Sine, normalise
-from workbench.references.shaping import FastReferenceLimiter
+from workbench.references.shaping import FastReferenceLimiter, make_shaper
 from workbench.scenario import Scenario
 from workbench.sim.closed_loop import ClosedLoop
 from workbench.sim.runner import Episode
@@ -264,8 +264,12 @@ def test_15s_episode_equals_clear(plant: Plant) -> None:
     a = Episode(sc, plant, clear).run(Sine(0.5, 0.4), "sine")
     b = Episode(sc, plant, fast).run(Sine(0.5, 0.4), "sine")
     assert a.status == b.status == "ok" and len(a.t) == len(b.t) == 15000
-    for field in ("q", "qdot", "tau", "tau_applied", "u_p", "u_p_applied", "cond", "ref", "ref_raw"):
+    for field in ("q", "qdot", "tau", "tau_applied", "cond", "ref", "ref_raw"):
         assert _rel(getattr(b, field), getattr(a, field)) < 1e-9, field
+    # the platform wrench holds no static push (the home pose hangs level): a small residual of
+    # the torques, compared against them (m ~ 1 between N and N m, J_u's lever)
+    for field in ("u_p", "u_p_applied"):
+        assert np.abs(getattr(b, field) - getattr(a, field)).max() < 1e-9 * np.abs(a.tau).max(), field
     # e1 is a ~1e-6 residual of O(1) positions and angles: compared against those (m, rad)
     assert np.abs(b.e1 - a.e1).max() < 1e-11
     assert abs(b.energy - a.energy).max() < 1e-9 * abs(a.energy).max()
@@ -278,8 +282,10 @@ def test_15s_episode_equals_clear(plant: Plant) -> None:
         parts[part] = (ra[:, col:col + w], rb[:, col:col + w])
         col += w
     parts["cond"] = (ra[:, -1], rb[:, -1])
-    worst = {p: _rel(b_, a_) for p, (a_, b_) in parts.items() if p not in ("e1", "tau_u")}
+    worst = {p: _rel(b_, a_) for p, (a_, b_) in parts.items() if p not in ("e1", "tau_u", "u_p")}
     assert max(worst.values()) < 1e-9, worst
+    a_, b_ = parts["u_p"]
+    assert np.abs(b_ - a_).max() < 1e-9 * np.abs(parts["tau"][0]).max()
     # tau_u inherits the oracle's difference-quotient J_bar_dot (~1e-9 relative, see
     # test_analytic_J_bar_dot_against_central_difference): to 1e-9 of the torque it is part of
     a_, b_ = parts["tau_u"]
@@ -298,7 +304,7 @@ def test_episodes_are_deterministic(plant: Plant) -> None:
 
 
 def _plain_run(ep: Episode, reference, name: str):
-    """Episode.run as first written (per-step copies, ReferenceLimiter, euler_xyz): the loop's oracle."""
+    """Episode.run as first written (per-step copies, the scenario's shaper, euler_xyz): the loop's oracle."""
     from workbench.sim.closed_loop import DIVERGENCE_SPEED
 
     sc, plant, loop = ep.scenario, ep.plant, ep.loop
@@ -311,7 +317,7 @@ def _plain_run(ep: Episode, reference, name: str):
     reference.reset(sc)
     rate_hz = getattr(reference, "rate_hz", None)
     hold = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz else 1
-    limiter = ReferenceLimiter(sc, dt, d.qpos[[Q5, Q7]])
+    limiter = make_shaper(sc, dt, d.qpos[[Q5, Q7]])
     sample, status, k = None, "ok", 0
     for k in range(n):
         qv = d.qvel

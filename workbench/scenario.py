@@ -25,6 +25,11 @@ LIMIT_PROFILES = ("paper", "hardware")
 class Scenario:
     """One closed-loop episode's settings.
 
+    ``ref_min``, ``ref_max``, ``rate_limit``, ``accel_limit``: the shaping every reference's elbow
+    commands pass (:mod:`workbench.references.shaping`): position bounds [rad], speed [rad/s] and
+    acceleration [rad/s^2] bounds (``inf`` lifts a bound), the bound the trajectory optimisation
+    plans with.
+
     ``limits``: ``paper`` saturates the arm torques at Kinova's limits and reports joint speeds;
     ``hardware`` also asks references that can plan (trajopt) to respect Kinova's speed limits.
 
@@ -42,6 +47,7 @@ class Scenario:
     ref_min: float = -1.0
     ref_max: float = 1.0
     rate_limit: float = 1.2
+    accel_limit: float = 10.0
     limits: str = "paper"
     seed: int = 0
     platform_force_N: float = 20.0
@@ -53,7 +59,7 @@ class Scenario:
             if f.type in ("float", float):
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     raise ScenarioError(f"{f.name} = {value!r}: expected a number")
-                if not math.isfinite(value) and not (f.name == "rate_limit" and value == math.inf):
+                if not math.isfinite(value) and not (f.name in ("rate_limit", "accel_limit") and value == math.inf):
                     raise ScenarioError(f"{f.name} = {value!r}: expected a finite number")
                 object.__setattr__(self, f.name, float(value))
         if not -1.5 <= self.q2_0 <= 1.5:
@@ -71,6 +77,8 @@ class Scenario:
                                 "-2.2 <= ref_min < ref_max <= 2.2 rad (inside Kinova's q5 range)")
         if not self.rate_limit > 0.0:
             raise ScenarioError(f"rate_limit = {self.rate_limit!r}: must be > 0 rad/s (inf for none)")
+        if not self.accel_limit > 0.0:
+            raise ScenarioError(f"accel_limit = {self.accel_limit!r}: must be > 0 rad/s^2 (inf for none)")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ScenarioError(f"seed = {self.seed!r}: expected a non-negative integer")
         if not 0.0 < self.platform_force_N <= 1000.0:

@@ -21,7 +21,8 @@ from workbench.scenario import LIMIT_PROFILES, Scenario
 DEFAULT_Q2_0 = INITIAL_ANGLES
 DEFAULT_LIMITS = LIMIT_PROFILES
 #: the scenario fields `workbench optimize` takes as flags (the others need --config)
-FLAGS = {"q2_0": "--q2-0", "duration_s": "--duration", "limits": "--limits", "rate_limit": "--rate-limit"}
+FLAGS = {"q2_0": "--q2-0", "duration_s": "--duration", "limits": "--limits", "rate_limit": "--rate-limit",
+         "accel_limit": "--accel-limit"}
 #: flags always given: without them optimize solves every default angle and profile, not just this problem
 SELECTING = ("q2_0", "limits")
 
@@ -89,11 +90,11 @@ def run(args: argparse.Namespace) -> int:
     limits_list = [args.limits] if args.limits else ([base.limits] if args.config else list(DEFAULT_LIMITS))
     if base.mode != "passive":
         raise UsageError(f"--mode {base.mode}: trajopt plans for the passive swing axis only (mode passive)")
-    settings = OCPSettings()
     jobs = [base.replace(**({"q2_0": q2} if q2 is not None else {}), limits=lim)
             for q2 in q2_list for lim in limits_list]
     failures = 0
     for i, sc in enumerate(jobs, 1):
+        settings = OCPSettings.for_scenario(sc)
         path = cache_path(sc, settings, args.cache_dir)
         head = (f"[{i}/{len(jobs)}] q2_0 = {sc.q2_0:+.3f} rad, limits {sc.limits}, {sc.duration_s:g} s, "
                 f"refs [{sc.ref_min:g}, {sc.ref_max:g}] rad, rate {sc.rate_limit:g} rad/s")

@@ -121,6 +121,13 @@ class OCPSettings:
     max_iter: int = 3000
     tol: float = 1e-8
 
+    @classmethod
+    def for_scenario(cls, scenario: Scenario) -> OCPSettings:
+        """The settings of ``scenario``'s problem: the plan keeps the scenario's acceleration bound
+        (the one the workbench's shaping applies; a lifted bound, ``inf``, plans with the default)."""
+        accel = float(scenario.accel_limit)
+        return cls(accel_limit=accel) if math.isfinite(accel) else cls()
+
 
 def default_cache_dir() -> Path:
     """``models/trajopt`` beside the MJCF (``WORKBENCH_TRAJOPT_DIR`` overrides it)."""
@@ -354,7 +361,9 @@ class Solution:
         n = len(self.A)
         if t >= self.t[-1]:
             return self.X[-1, 2:4].copy(), np.zeros(2), np.zeros(2)
-        k = min(max(int(math.floor(t / h)), 0), n - 1)
+        # the interval holding t; t = k h sampled at 1 kHz may come out a rounding below k h, which
+        # must not select interval k - 1 (its acceleration would leak one step into interval k)
+        k = min(max(int(math.floor(t / h + 1e-9)), 0), n - 1)
         tau = max(t - self.t[k], 0.0)
         a = self.A[k]
         q0, v0 = self.X[k, 2:4], self.X[k, 4:6]
@@ -376,7 +385,7 @@ def problem_key(scenario: Scenario, settings: OCPSettings, model_path: Path | No
 def cache_path(scenario: Scenario, settings: OCPSettings | None = None, cache_dir: Path | None = None,
                model_path: Path | None = None) -> Path:
     """Where the solution for ``scenario`` lives: ``<dir>/q2_<q2_0>_<limits>_<T>s_<key>.npz``."""
-    settings = settings or OCPSettings()
+    settings = settings or OCPSettings.for_scenario(scenario)
     key = problem_key(scenario, settings, model_path)
     name = f"q2_{scenario.q2_0:+.3f}_{scenario.limits}_{scenario.duration_s:g}s_{key}.npz"
     return Path(cache_dir or default_cache_dir()) / name
@@ -391,7 +400,7 @@ class SwingUpOCP:
             raise ValueError(f"mode = {scenario.mode!r}: trajopt models the passive swing axis only "
                              "(tau[q2] = 0); use mode passive")
         self.scenario = scenario
-        self.settings = settings or OCPSettings()
+        self.settings = settings or OCPSettings.for_scenario(scenario)
         self.model_path = Path(model_path or default_model_path())
         self.model = model or mujoco.MjModel.from_xml_path(str(self.model_path))
         self.swing = PlanarSwing(self.model)

@@ -32,13 +32,14 @@ class TrajOpt:
 
     def __init__(self, cache_dir: str | os.PathLike | None = None) -> None:
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
-        self.settings = OCPSettings()
+        self.settings = OCPSettings()  # replaced by the scenario's in reset
         self.solution: Solution | None = None
 
     def reset(self, scenario: Scenario) -> None:
         if scenario.mode != "passive":
             raise TrajOptCacheMissing(f"trajopt plans for mode passive only; this scenario has mode "
                                       f"{scenario.mode!r}")
+        self.settings = OCPSettings.for_scenario(scenario)
         path = cache_path(scenario, self.settings, self.cache_dir)
         cmd, toml = optimize_command(scenario, self.cache_dir)
         if not path.is_file():

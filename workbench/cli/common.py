@@ -50,7 +50,7 @@ def seed_int(text: str) -> int:
 
 
 def add_scenario_args(p: argparse.ArgumentParser, multi_q2: bool = False) -> None:
-    """``--q2-0 --duration --mode --limits --config --rate-limit --seed``."""
+    """``--q2-0 --duration --mode --limits --config --rate-limit --accel-limit --seed``."""
     p.add_argument("--config", type=path_arg("scenario file (FILE.toml)"), metavar="FILE.toml",
                    help="scenario file (TOML); command-line options override its values")
     q2_help = "initial swing angle q2(0) [rad], in [-1.5, 1.5]"
@@ -67,6 +67,8 @@ def add_scenario_args(p: argparse.ArgumentParser, multi_q2: bool = False) -> Non
                    help="paper: torque saturation, speeds reported (default); hardware: speeds enforced too")
     p.add_argument("--rate-limit", type=finite_float(1e-6, 1e6, "rad/s", allow_inf=True), metavar="RAD_S",
                    help="reference rate limit [rad/s] (default 1.2)")
+    p.add_argument("--accel-limit", type=finite_float(1e-3, 1e6, "rad/s^2", allow_inf=True), metavar="RAD_S2",
+                   help="reference acceleration bound of the shaping [rad/s^2] (default 10; inf: bounds and rate only)")
     p.add_argument("--seed", type=seed_int,
                    help="seed of what is random in a run, passed to the reference in the scenario (default 0; "
                    "the nominal plant is deterministic)")
@@ -80,7 +82,7 @@ def scenario_from_args(args: argparse.Namespace, q2_0: float | None = None) -> S
     if q2 is not None:
         changes["q2_0"] = q2
     for arg, key in (("duration", "duration_s"), ("mode", "mode"), ("limits", "limits"),
-                     ("rate_limit", "rate_limit"), ("seed", "seed")):
+                     ("rate_limit", "rate_limit"), ("accel_limit", "accel_limit"), ("seed", "seed")):
         value = getattr(args, arg, None)
         if value is not None:
             changes[key] = value

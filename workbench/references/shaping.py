@@ -1,7 +1,16 @@
-"""Reference shaping: the workbench clamps every reference to the scenario's bounds and rate limit.
+"""Reference shaping: what the workbench does to every reference's elbow commands, the same way.
 
-:class:`ReferenceLimiter` is the clear implementation; :class:`FastReferenceLimiter` the same
-arithmetic on Python floats (the episode loop's; ``tests/test_fast.py`` holds them equal).
+:func:`make_shaper` gives the closed loop's shaper for a scenario:
+
+* :class:`ReferenceShaper` (a finite ``accel_limit``, the default 10 rad/s^2): position bounds,
+  rate limit and acceleration bound, the shaped command's velocity and acceleration going to the
+  controller as feedforward.  A reference whose samples already respect the limits (positions
+  in the bounds, consistent feedforward within the rate and acceleration) passes through
+  unchanged; any other (a jump, a bang-bang law, a position-only sample) is tracked time-optimally
+  within the limits.  The design and why it was preferred to Ruckig: ``docs/shaping.md``.
+* :class:`FastReferenceLimiter` (``accel_limit = inf``): bounds and rate only, as the workbench
+  did before the acceleration bound; :class:`ReferenceLimiter` is its clear numpy version
+  (``tests/test_fast.py`` holds the two equal).
 """
 
 from __future__ import annotations
@@ -120,3 +129,120 @@ class FastReferenceLimiter(ReferenceLimiter):
         self._last = (key, cmd)
         return cmd
 
+
+
+def braking_speed(distance: float, accel: float, dt: float) -> float:
+    """The largest speed that still stops within ``distance`` decelerating by ``accel dt`` a step.
+
+    For the integration ``r += v dt + a dt^2 / 2``, ``v += a dt`` of :class:`ReferenceShaper`
+    (exact for piecewise-constant acceleration): ``sqrt(2 a d + (a dt / 2)^2) - a dt / 2``.
+    """
+    if distance <= 0.0:
+        return 0.0
+    half = 0.5 * accel * dt
+    return max(math.sqrt(2.0 * accel * distance + half * half) - half, 0.0)
+
+
+class ReferenceShaper:
+    """Bounds, rate and acceleration for every reference, with feedforward (``docs/shaping.md``).
+
+    Per elbow the shaper holds a state ``(r, v, a)`` integrated exactly for piecewise-constant
+    acceleration.  At each step it predicts ``(r, v)`` at this instant and compares it with the
+    sample ``(q*, qd*, qdd*)`` (``q*`` clamped to the bounds, ``qd*`` to the rate; zero where the
+    reference gives none):
+
+    * on the sample (within 1e-9 rad and 1e-6 rad/s) and ``|qdd*| <= a_max``: the sample passes
+      through exactly, ``a = qdd*``;
+    * otherwise it moves towards ``q*`` at ``v_des = qd* + sign(e) min(k_p |e|, v_brake(|e|))``
+      (``v_brake`` the braking speed at 0.8 ``a_max``: a time-optimal approach with a linear zone
+      near the target), ``a = qdd* + k_v (v_des - v)``;
+
+    then ``a`` is bounded so that the next velocity stays within the rate limit and the braking
+    speeds towards both position bounds, and by ``a_max``.  The command is ``(r, v, a)``:
+    position, velocity and acceleration of one smooth motion.
+    """
+
+    KP = 20.0  # [1/s] approach gain of the linear zone near the target
+    KV = 100.0  # [1/s] velocity tracking gain (10 steps)
+    BRAKE = 0.8  # fraction of a_max the approach plans with (the rest for the velocity loop)
+
+    def __init__(self, scenario: Scenario, dt: float, q0: np.ndarray) -> None:
+        self.lo, self.hi = float(scenario.ref_min), float(scenario.ref_max)
+        self.rate = float(scenario.rate_limit)
+        self.accel = float(scenario.accel_limit)
+        self.dt = float(dt)
+        self._r = [min(max(float(x), self.lo), self.hi) for x in np.asarray(q0, dtype=float).reshape(2)]
+        self._v = [0.0, 0.0]
+        self._a = [0.0, 0.0]
+        self._started = False
+        self._last: tuple | None = None
+        # beyond these distances the braking curves cannot bind (they exceed the rate there)
+        self._reach = (self.rate * self.rate / (2.0 * self.accel) + self.rate * self.dt) if math.isfinite(self.rate) \
+            else math.inf
+        self._linear_speed = self.KP * 2.0 * self.BRAKE * self.accel / (self.KP * self.KP)
+        self.clamped_steps = 0  # steps at which the command differed from the sample
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.array(self._r)
+
+    def _axis(self, i: int, q: float, qd: float | None, qdd: float | None) -> tuple[float, float, float, bool]:
+        dt, A, R, lo, hi = self.dt, self.accel, self.rate, self.lo, self.hi
+        r, v, a = self._r[i], self._v[i], self._a[i]
+        if self._started:
+            r, v = r + v * dt + 0.5 * a * dt * dt, v + a * dt
+            if r > hi:  # a rounding past a bound (the braking curve's discretisation): the bound holds
+                r, v = hi, min(v, 0.0)
+            elif r < lo:
+                r, v = lo, max(v, 0.0)
+        qs = lo if q < lo else hi if q > hi else q
+        vs = 0.0 if qd is None else (-R if qd < -R else R if qd > R else qd)
+        acc_ff = 0.0 if qdd is None else qdd
+        if qs != q:  # clamped to a bound: hold it there
+            vs, acc_ff = 0.0, 0.0
+        e = qs - r
+        if -1e-9 <= e <= 1e-9 and -1e-6 <= vs - v <= 1e-6 and -A <= acc_ff <= A:
+            r, v, acc = qs, vs, acc_ff  # on a feasible sample: pass it through
+            shaped = qs != q
+        else:
+            ae = e if e > 0.0 else -e
+            approach = self.KP * ae
+            if approach > self._linear_speed:  # outside the linear zone: the braking curve bounds it
+                approach = min(approach, braking_speed(ae, self.BRAKE * A, dt))
+            v_des = vs + approach if e > 0.0 else vs - approach
+            v_des = -R if v_des < -R else R if v_des > R else v_des
+            acc = acc_ff + self.KV * (v_des - v)
+            shaped = True
+        # the rate and the braking curves towards both bounds (evaluated only within braking reach)
+        d_hi, d_lo = hi - r, r - lo
+        v_hi = R if d_hi > self._reach else min(R, braking_speed(d_hi, A, dt))
+        v_lo = -R if d_lo > self._reach else -min(R, braking_speed(d_lo, A, dt))
+        a_hi, a_lo = (v_hi - v) / dt, (v_lo - v) / dt
+        acc = a_lo if acc < a_lo else a_hi if acc > a_hi else acc
+        acc = -A if acc < -A else A if acc > A else acc
+        self._r[i], self._v[i], self._a[i] = r, v, acc
+        return r, v, acc, shaped
+
+    def step(self, sample: ElbowSample) -> TaskReference:
+        qd, qdd = sample.qd, sample.qdd
+        r0, v0, a0, s0 = self._axis(0, float(sample.q[0]), None if qd is None else float(qd[0]),
+                                    None if qdd is None else float(qdd[0]))
+        r1, v1, a1, s1 = self._axis(1, float(sample.q[1]), None if qd is None else float(qd[1]),
+                                    None if qdd is None else float(qdd[1]))
+        self._started = True
+        if s0 or s1:
+            self.clamped_steps += 1
+        key = (r0, r1, v0, v1, a0, a1)
+        last = self._last
+        if last is not None and last[0] == key:  # at rest on a held sample: the same command
+            return last[1]
+        cmd = TaskReference.elbows(r0, r1, v0, v1, a0, a1)
+        self._last = (key, cmd)
+        return cmd
+
+
+def make_shaper(scenario: Scenario, dt: float, q0: np.ndarray) -> ReferenceShaper | FastReferenceLimiter:
+    """The shaping of ``scenario``: :class:`ReferenceShaper`, or the rate limiter where ``accel_limit`` is inf."""
+    if math.isinf(scenario.accel_limit):
+        return FastReferenceLimiter(scenario, dt, q0)
+    return ReferenceShaper(scenario, dt, q0)

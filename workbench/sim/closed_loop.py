@@ -3,7 +3,7 @@
 Each control step (:meth:`ClosedLoop.advance`): stop if the state diverged; the reference
 sample (held, or resampled every ``hold`` steps; a resampler may end the episode by raising
 :class:`EpisodeStop`); the shaping
-(:class:`~workbench.references.shaping.FastReferenceLimiter`: bounds, rate); ``mj_step1`` ->
+(:func:`~workbench.references.shaping.make_shaper`: bounds, rate, acceleration); ``mj_step1`` ->
 controller -> ``mj_step2`` (stop if the hierarchy is singular); then one compiled call does
 the step's bookkeeping: the record row (:data:`workbench.sim.trace.RECORD`), the peak
 ``|q2|``, the task-1 maxima, the divergence check of the new state and MuJoCo's warning
@@ -26,7 +26,7 @@ from workbench.control.types import SingularJacobian, TaskReference
 from workbench.errors import WorkbenchError
 from workbench.plant.model import NV, Q2, Q5, Q7, Plant
 from workbench.references.protocol import ElbowSample
-from workbench.references.shaping import FastReferenceLimiter
+from workbench.references.shaping import FastReferenceLimiter, ReferenceShaper, make_shaper
 from workbench.scenario import Scenario
 from workbench.sim.trace import RECORD, RECORD_WIDTH
 
@@ -191,7 +191,7 @@ class ClosedLoop:
         self._lay = _layout(plant.ee_site)
         self._bk = np.zeros(_B_LEN)
         self._bk[_B_VEQ], self._bk[_B_LIMIT], self._bk[_B_TWO] = v_eq, DIVERGENCE_SPEED, 2.0
-        self.limiter: FastReferenceLimiter | None = None  # made by reset
+        self.limiter: ReferenceShaper | FastReferenceLimiter | None = None  # made by reset
         self.k = 0
         self.status, self.reason = "ok", ""
 
@@ -213,7 +213,7 @@ class ClosedLoop:
         mujoco.mj_forward(m, d)
         self._warnings0[:] = self._warnings  # a warning from here on ends the episode
         self.controller.reset()  # e.g. a warm-started iteration in the fast implementation
-        self.limiter = FastReferenceLimiter(self.scenario, self.plant.dt, d.qpos[[Q5, Q7]])
+        self.limiter = make_shaper(self.scenario, self.plant.dt, d.qpos[[Q5, Q7]])
         self.k = 0
         self.status, self.reason = "ok", ""
         bk = self._bk

@@ -52,7 +52,7 @@ from workbench.errors import UsageError
 from workbench.plant.equilibrium import consistent_configuration, hanging_equilibrium
 from workbench.plant.model import NV, Q2, Plant, PlatformLimits
 from workbench.references.protocol import ElbowSample
-from workbench.references.shaping import FastReferenceLimiter
+from workbench.references.shaping import FastReferenceLimiter, ReferenceShaper
 from workbench.scenario import Scenario
 from workbench.sim.closed_loop import DIVERGENCE_SPEED, ClosedLoop
 from workbench.sim.env_config import (
@@ -175,7 +175,7 @@ class SwingUpEnv(gym.Env):
 
     # the episode's state lives in the stepper
     @property
-    def limiter(self) -> FastReferenceLimiter | None:
+    def limiter(self) -> ReferenceShaper | FastReferenceLimiter | None:
         """The reference limiter of the current episode (``None`` before the first :meth:`reset`)."""
         return self.loop.limiter
 
