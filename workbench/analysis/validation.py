@@ -74,8 +74,9 @@ def decoupling(duration_s: float = 10.0, frequency_hz: float = 2.0, amplitude: f
     """Task-1 error under fast task-2 sweeps, with and without the null-space projection."""
     # The sweep's yaw reaction (~3.4 N m) exceeds the default 2 N m platform torque; the
     # decoupling is a property of the unsaturated controller, so the platform limits are lifted
-    # here (the arm's torques stay inside Kinova's limits: ~27 of 39 N m at q5).
-    sc = Scenario(q2_0=0.1, duration_s=duration_s, rate_limit=math.inf,
+    # here (the arm's torques stay inside Kinova's limits: ~27 of 39 N m at q5), and so are the
+    # reference shaping's rate and acceleration bounds: the sweep is meant to reach the controller.
+    sc = Scenario(q2_0=0.1, duration_s=duration_s, rate_limit=math.inf, accel_limit=math.inf,
                   platform_force_N=1000.0, platform_torque_Nm=100.0)
     result: dict[str, float] = {}
     for label, projection in (("with_projection", True), ("without_projection", False)):
