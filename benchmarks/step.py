@@ -9,6 +9,9 @@ reported, minima in the JSON), so machine contention affects both sides of each 
 * ``clear_closed_loop_step_us``: the same with the clear implementation (the oracle);
 * ``real_time_factor``: simulated / wall time of a ``--episode-s`` episode (``Episode.run``
   with ``Hold``: the reference, limiter and trace recording included), and with ``Sine``;
+* ``energy_vs_hold``: the wall time of an ``energy`` episode (``baselines.energy``, the pumping
+  law at 200 Hz with the shaping of a moving command) over a ``hold`` episode's, both ``--episode-s``
+  long, medians of ``--repeats`` interleaved runs (goal <= 1.5);
 * ``split_us``: where the fast closed-loop step goes: ``mujoco`` (``mj_step1`` + ``mj_step2``),
   ``dynamics_queries`` (the kernel's Newton-Euler / kinematics passes: velocities, ``M``,
   ``g``, ``J1``, ``J1_dot``, ``C x1``, ``C x2``, ``M_dot x1``), ``linear_algebra`` (the rest of
@@ -276,6 +279,17 @@ def run(steps: int, repeats: int, clear_steps: int, episode_s: float, clear_epis
     bare, fast_us, clear_us = med["bare"], med["fast"], med["clear"]
 
     episodes = {label: _episode(ep, ref, label) for label, ref in (("hold", Hold()), ("sine", Sine()))}
+    from baselines.energy import EnergyPumping
+
+    walls: dict[str, list[float]] = {"hold": [], "energy": []}
+    for _ in range(repeats):  # interleaved, as above
+        for label, ref in (("hold", Hold()), ("energy", EnergyPumping())):
+            e = _episode(ep, ref, label)
+            walls[label].append(e["run_wall_s"])
+            episodes[label] = e
+    energy_vs_hold = {"hold_wall_s": statistics.median(walls["hold"]),
+                      "energy_wall_s": statistics.median(walls["energy"]), "walls_s": walls}
+    energy_vs_hold["ratio"] = energy_vs_hold["energy_wall_s"] / energy_vs_hold["hold_wall_s"]
     clear_episode = _episode(Episode(Scenario(q2_0=0.3, duration_s=clear_episode_s), plant, clear), Hold(), "hold")
     clear_split = clear_split_us(plant, q0, clear_steps, cmd)
 
@@ -296,6 +310,7 @@ def run(steps: int, repeats: int, clear_steps: int, episode_s: float, clear_epis
         "split_us": split,
         "clear_split_us": clear_split,
         "episode": episodes,
+        "energy_vs_hold": energy_vs_hold,
         "clear_episode": clear_episode,
         "min_us": {k: min(v) for k, v in rows.items()},
         "mean_us": {k: statistics.fmean(v) for k, v in rows.items()},
@@ -336,8 +351,11 @@ def main(argv: list[str] | None = None) -> int:
           f"controller call {r['compute_ctrl_in_loop_us']:.2f} us")
     print(f"speed-up                {r['speedup']:8.1f} x")
     for label, e in r["episode"].items():
-        print(f"episode {label:5s} {e['duration_s']:4.0f} s   {e['us_per_step']:8.2f} us/step  "
+        print(f"episode {label:6s} {e['duration_s']:4.0f} s   {e['us_per_step']:8.2f} us/step  "
               f"real-time factor {e['real_time_factor']:.1f} (CPU time: {e['real_time_factor_cpu']:.1f})")
+    ev = r["energy_vs_hold"]
+    print(f"energy vs hold  {args.episode_s:4.0f} s   wall {ev['energy_wall_s']:.3f} s / {ev['hold_wall_s']:.3f} s "
+          f"= {ev['ratio']:.2f}  (goal <= 1.5; medians of {args.repeats} interleaved runs)")
     ce = r["clear_episode"]
     print(f"episode hold, clear {ce['duration_s']:.0f} s {ce['us_per_step']:8.2f} us/step  "
           f"real-time factor {ce['real_time_factor']:.2f} (CPU time: {ce['real_time_factor_cpu']:.2f})")

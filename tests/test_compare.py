@@ -145,8 +145,9 @@ def test_traces_are_the_episodes(small) -> None:
     for r in small["metrics"]:
         tr = Trace.load(small["out"] / r["trace"])
         assert len(tr.t) == 1500
-        assert tr.q[0, Q2] == pytest.approx(r["scenario"]["q2_0"], abs=1e-9)
-        assert np.max(np.abs(tr.q[:, Q2])) == pytest.approx(r["peak_q2_rad"], rel=1e-12)
+        # the compact trace (float32); the metrics come from the float64 trace in memory
+        assert tr.q[0, Q2] == pytest.approx(r["scenario"]["q2_0"], rel=1e-7, abs=1e-12)
+        assert np.max(np.abs(tr.q[:, Q2])) == pytest.approx(r["peak_q2_rad"], rel=1e-7)
 
 
 def test_user_reference_from_a_file_drove_its_episode(small) -> None:
@@ -158,21 +159,23 @@ def test_user_reference_from_a_file_drove_its_episode(small) -> None:
     # what it asked for, rate-limited by the workbench (1.2 rad/s): 0.3 rad is reached after 0.25 s
     assert np.allclose(tr.ref_raw[-1], [0.3, -0.2])
     assert np.allclose(tr.ref[-1], [0.3, -0.2])
-    assert np.max(np.abs(np.diff(tr.ref[:, 0]))) <= 1.2e-3 + 1e-12
+    assert np.max(np.abs(np.diff(tr.ref[:, 0]))) <= 1.2e-3 + 1e-7  # + float32 rounding (compact trace)
     hold = next(r for r in small["metrics"] if r["reference"] == "hold")
     assert np.allclose(Trace.load(small["out"] / hold["trace"]).ref, 0.0)
 
 
 def test_pdf_has_the_expected_pages(small) -> None:
     pages = pdf_pages(small["out"] / "report.pdf")
-    # title, table, bars, 2 overlays (one per q2(0)), 4 figure-set pages, filmstrip note, analysis
-    assert len(pages) == 11
+    # title, table, bars, 2 overlays (one per q2(0)), 4 figure-set pages, the elbows in phase with the
+    # swing, filmstrip note, analysis
+    assert len(pages) == 12
     expected = ["Swing-up comparison", "Comparison table", "Headline", "Overlays, q2(0) = 0.1",
                 "Overlays, q2(0) = 0", "Platform swing", "Task-1 behaviour", "Manipulator joints",
-                "Commanded", "Filmstrip", "Linearised analysis"]
+                "Commanded", "Elbow references in phase", "Filmstrip", "Linearised analysis"]
     for page, want in zip(pages, expected, strict=True):
         assert any(text.startswith(want) for text in page), want
-    assert any("--no-render" in s for s in pages[9])
+    assert any("declares itself the optimum" in s for s in pages[9])  # hold, sine, Lean: none is the optimum
+    assert any("--no-render" in s for s in pages[10])
     from matplotlib.backends.backend_pdf import PdfPages  # noqa: F401  (the PDF came from matplotlib)
 
     assert (small["out"] / "report.pdf").read_bytes().startswith(b"%PDF")

@@ -372,7 +372,7 @@ def test_close_angles_get_their_own_files_and_duplicates_are_refused(tmp_path, c
     m = json.loads((out / "metrics.json").read_text())
     assert len({r["trace"] for r in m}) == 2
     for r in m:
-        assert Trace.load(out / r["trace"]).q[0, Q2] == pytest.approx(r["scenario"]["q2_0"], abs=1e-12)
+        assert Trace.load(out / r["trace"]).q[0, Q2] == pytest.approx(r["scenario"]["q2_0"], rel=1e-7)  # float32
     assert len(list((out / "traces").iterdir())) == 2
     rc = main(["compare", "--reference", "hold", "--q2-0", "0.1", "--q2-0", "0.1", "--out", str(tmp_path / "dup")])
     err = one_line(capsys.readouterr().err)

@@ -363,7 +363,8 @@ class _Held:
 
 @pytest.mark.parametrize("scenario", [Scenario(q2_0=0.3, duration_s=1.0),
                                       Scenario(q2_0=0.2, duration_s=1.0, mode="paper", rate_limit=0.5, ref_max=0.2),
-                                      Scenario(q2_0=0.1, duration_s=0.5, rate_limit=math.inf)])
+                                      Scenario(q2_0=0.1, duration_s=0.5, rate_limit=math.inf),
+                                      Scenario(q2_0=0.2, duration_s=0.5, accel_limit=math.inf)])
 def test_episode_loop_equals_plain_loop(plant: Plant, scenario: Scenario) -> None:
     """The record-array loop gives the plain loop's trace bit for bit (every field)."""
     ep = Episode(scenario, plant, FastHierarchicalController(plant, mode=scenario.mode))
@@ -419,6 +420,44 @@ def test_fast_limiter_equals_reference_limiter(rng) -> None:
                 assert np.array_equal(getattr(ca, f), getattr(cb, f)), (k, f)
         assert a.clamped_steps == b.clamped_steps
         assert np.array_equal(a.q, b.q)
+
+
+def test_compiled_shaper_equals_reference_shaper_bit_for_bit(rng) -> None:
+    """The closed loop's compiled shaper gives ReferenceShaper.step's commands to the bit (signed zeros
+    included) and leaves its state, on random samples: jumps, feedforward, bounds, pass-through."""
+    from workbench.references.shaping import (
+        SAMPLE_LEN,
+        SHAPER_LEN,
+        ReferenceShaper,
+        compiled_shaper_step,
+        pack_sample,
+    )
+
+    step = compiled_shaper_step()
+    buf, smp, cmd = np.zeros(SHAPER_LEN), np.zeros(SAMPLE_LEN), np.zeros((3, 4))
+    for sc in (Scenario(), Scenario(rate_limit=0.3, ref_min=-0.4, ref_max=0.2), Scenario(rate_limit=math.inf),
+               Scenario(accel_limit=0.5)):
+        q0 = rng.uniform(-1.5, 1.5, 2)
+        a, b = ReferenceShaper(sc, 1e-3, q0), ReferenceShaper(sc, 1e-3, q0)
+        b.export_state(buf)
+        sample = None
+        for k in range(3000):
+            if k % 5 == 0:
+                kind = rng.integers(5)
+                q = rng.uniform(-1.5, 1.5, 2) if kind else a.q + rng.uniform(-2e-4, 2e-4, 2)
+                qd = rng.uniform(-3, 3, 2) if kind % 2 else None
+                qdd = rng.uniform(-30, 30, 2) if kind >= 2 else None
+                if kind == 4:  # exactly on the command: it passes through
+                    q, qd, qdd = a.q, np.array(a._v), np.array(a._a)
+                sample = ElbowSample(q, qd, qdd)
+                pack_sample(sample, smp)
+            ca = a.step(sample)
+            step(buf, smp, cmd)
+            for f, row in (("q", 0), ("qd", 1), ("qdd", 2)):
+                assert np.array_equal(getattr(ca, f).view(np.int64), cmd[row].view(np.int64)), (k, f)
+        b.import_state(buf)
+        assert (a._r, a._v, a._a, a.clamped_steps) == (b._r, b._v, b._a, b.clamped_steps)
+        assert np.array_equal(a.step(sample).q, b.step(sample).q)
 
 
 def test_euler_rows_equal_euler_xyz(rng) -> None:

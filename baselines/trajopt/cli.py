@@ -4,6 +4,13 @@ Without ``--q2-0``/``--limits`` it computes the shipped default set: ``q2_0`` in
 initial angles (:data:`workbench.paper.INITIAL_ANGLES`) times the ``paper`` and ``hardware``
 limit profiles.  A solution already in the cache (same
 plant, scenario, limits and settings) is kept unless ``--force`` is given.
+
+Speed: the two signs of the final swing are solved at once in two processes (the wall time of
+the slower instead of the sum), and each starts from the nearest cached solution that ends with
+its sign (:func:`~baselines.trajopt.ocp.nearest_cached`: the problem itself under ``--force``,
+else the closest initial angle of the same horizon) instead of the pumping-law guess, which
+takes IPOPT a fraction of the iterations; ``--cold`` starts every solve from the pumping-law
+guess (reproducible whatever the cache holds: how the shipped set was made).
 """
 
 from __future__ import annotations
@@ -72,6 +79,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="re-solve even where a cached solution exists")
     p.add_argument("--cache-dir", type=Path, metavar="DIR",
                    help="where solutions are written (default models/trajopt, or $WORKBENCH_TRAJOPT_DIR)")
+    p.add_argument("--cold", action="store_true",
+                   help="start every solve from the pumping-law guess, not from the nearest cached solution")
     p.add_argument("--verbose", action="store_true", help="show IPOPT's iteration log")
     p.set_defaults(func=run)
 
@@ -81,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         from baselines.trajopt import ocp as ocp_module
-        from baselines.trajopt.ocp import OCPSettings, Solution, TrajOptCacheCorrupt, cache_path
+        from baselines.trajopt.ocp import OCPSettings, Solution, TrajOptCacheCorrupt, cache_path, nearest_cached
     except ImportError as exc:  # pragma: no cover - baselines is part of this package
         raise UsageError(f"the trajopt baseline cannot be imported: {exc}") from None
 
@@ -112,7 +121,13 @@ def run(args: argparse.Namespace) -> int:
             ocp = ocp_module.SwingUpOCP(sc, settings)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-        sol = ocp.solve_best(verbose=args.verbose, log=lambda s: print(s, flush=True))
+        warm = {}
+        if not args.cold:
+            for sign in (1.0, -1.0):
+                found = nearest_cached(sc, settings, sign, args.cache_dir)
+                if found is not None:
+                    warm[sign] = found
+        sol = ocp.solve_best(verbose=args.verbose, log=lambda s: print(s, flush=True), warm=warm)
         m = sol.meta
         if not m["success"]:
             failures += 1

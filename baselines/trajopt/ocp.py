@@ -479,19 +479,38 @@ class SwingUpOCP:
     def initial_guess(self, sign: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
         """The pumping-law rollout (law sign and start delay searched on a fixed grid) whose
         ``sign * q2(T)`` is largest: reproducible, no randomness."""
-        best: tuple[float, np.ndarray, np.ndarray, dict[str, Any]] | None = None
+        return self.initial_guesses((sign,))[sign]
+
+    def initial_guesses(self, signs: tuple[float, ...] = (1.0, -1.0)) -> dict[float, tuple[np.ndarray, np.ndarray,
+                                                                                          dict[str, Any]]]:
+        """:meth:`initial_guess` of every sign in ``signs`` from one pass over the rollouts (they do
+        not depend on the sign; only which one is best does)."""
+        best: dict[float, tuple[float, np.ndarray, np.ndarray, dict[str, Any]]] = {}
         amplitude = 0.8 * min(abs(self.scenario.ref_min), abs(self.scenario.ref_max))
         period = 2.48
         for law in (1.0, -1.0):
             for delay in np.arange(0.0, period, period / 8):
                 X, U = self.simulate(self.pumping_policy(law, float(delay), amplitude))
-                score = sign * X[-1, 0]
-                if best is None or score > best[0]:
-                    best = (score, X, U, {"law_sign": law, "delay_s": float(delay), "amplitude": amplitude,
-                                          "guess_q2_T": float(X[-1, 0]),
-                                          "guess_peak": float(np.max(np.abs(X[:, 0])))})
-        assert best is not None
-        return best[1], best[2], best[3]
+                for sign in signs:
+                    score = sign * X[-1, 0]
+                    if sign not in best or score > best[sign][0]:
+                        best[sign] = (score, X, U, {"law_sign": law, "delay_s": float(delay), "amplitude": amplitude,
+                                                    "guess_q2_T": float(X[-1, 0]),
+                                                    "guess_peak": float(np.max(np.abs(X[:, 0])))})
+        return {sign: b[1:] for sign, b in best.items()}
+
+    def warm_start(self, sol: Solution, source: str = "") -> tuple[tuple[np.ndarray, np.ndarray], dict[str, Any]]:
+        """A cached solution of a nearby problem (:func:`nearest_cached`) as the guess ``(X, U)``.
+
+        Its states and accelerations are used as they are (the solver clips them into this
+        problem's bounds, the first state included); they must have this problem's nodes.
+        """
+        if sol.X.shape != (self.N + 1, NX) or sol.A.shape != (self.N, NU):
+            raise ValueError(f"the warm start {source} has {len(sol.A)} intervals, this problem {self.N}")
+        sc = sol.meta.get("scenario", {})
+        info = {"warm_start": source, "from_q2_0": sc.get("q2_0"), "from_limits": sc.get("limits"),
+                "from_sign": sol.meta.get("sign"), "from_q2_T": sol.meta.get("predicted_q2_T")}
+        return (sol.X.copy(), sol.A / self.a_max), info
 
     # ------------------------------------------------------------------ solve
     def solve(self, sign: float, verbose: bool = False, guess: tuple[np.ndarray, np.ndarray] | None = None,
@@ -556,26 +575,94 @@ class SwingUpOCP:
         }
         return Solution(t=np.arange(N + 1) * self.h, X=Xs, A=As, meta=meta)
 
-    def solve_best(self, verbose: bool = False, log: Callable[[str], None] | None = None) -> Solution:
-        """Solve for both signs of the final swing; keep the better successful one."""
-        sols = []
+    def solve_best(self, verbose: bool = False, log: Callable[[str], None] | None = None,
+                   warm: dict[float, tuple[Path, Solution]] | None = None, parallel: bool = True) -> Solution:
+        """Solve for both signs of the final swing; keep the better successful one.
+
+        ``warm``: per sign, a cached solution to start from (:func:`nearest_cached`) instead of
+        the pumping-law guess (:meth:`initial_guesses`, computed once for the signs without one).
+        ``parallel``: the two solves in two processes at once (forked; each solve is one thread),
+        else one after the other.  Either way each solve is the same computation.
+        """
+        warm = dict(warm or {})
+        guesses: dict[float, tuple[tuple[np.ndarray, np.ndarray], dict[str, Any]]] = {}
         for sign in (1.0, -1.0):
-            X0, U0, info = self.initial_guess(sign)
-            if log:
+            if sign in warm:
+                path, sol = warm[sign]
+                try:
+                    guesses[sign] = self.warm_start(sol, path.name)
+                except ValueError:
+                    del warm[sign]  # another horizon: the pumping-law guess
+        cold = tuple(sign for sign in (1.0, -1.0) if sign not in guesses)
+        for sign, (X0, U0, info) in (self.initial_guesses(cold) if cold else {}).items():
+            guesses[sign] = ((X0, U0), info)
+        for sign in (1.0, -1.0):
+            info = guesses[sign][1]
+            if log and "warm_start" in info:
+                log(f"  sign {sign:+.0f}: from the cached solution {info['warm_start']} (q2_0 = "
+                    f"{info['from_q2_0']:+.3f} rad, limits {info['from_limits']}, "
+                    f"q2(T) = {info['from_q2_T']:+.3f} rad); maximising {'+' if sign > 0 else '-'}q2(T) ...")
+            elif log:
                 log(f"  sign {sign:+.0f}: pumping-law guess (law {info['law_sign']:+.0f}, "
                     f"delay {info['delay_s']:.2f} s) reaches q2(T) = {info['guess_q2_T']:+.3f} rad; "
                     f"maximising {'+' if sign > 0 else '-'}q2(T) ...")
-            s = self.solve(sign, verbose=verbose, guess=(X0, U0), guess_info=info)
+        t0 = time.perf_counter()
+        sols = self._solve_signs(guesses, verbose, parallel)
+        wall = time.perf_counter() - t0
+        for s in sols:
             if log:
-                log(f"    {s.meta['status']}: {s.meta['iterations']} iterations, {s.meta['solve_s']:.1f} s, "
-                    f"q2(T) = {s.meta['predicted_q2_T']:+.4f} rad, peak {s.predicted_peak:.4f} rad, "
-                    f"violation {s.meta['constraint_violation']:.1e}")
-            sols.append(s)
+                log(f"    sign {s.meta['sign']:+.0f}: {s.meta['status']}: {s.meta['iterations']} iterations, "
+                    f"{s.meta['solve_s']:.1f} s, q2(T) = {s.meta['predicted_q2_T']:+.4f} rad, "
+                    f"peak {s.predicted_peak:.4f} rad, violation {s.meta['constraint_violation']:.1e}")
+        if log and parallel and len(sols) > 1:
+            log(f"    both signs in {wall:.1f} s wall (in parallel; {sum(s.meta['solve_s'] for s in sols):.1f} s "
+                "one after the other)")
         ok = [s for s in sols if s.meta["success"]] or sols
         best = max(ok, key=lambda s: s.meta["sign"] * s.meta["predicted_q2_T"])
         best.meta["alternatives"] = [{k: s.meta[k] for k in ("sign", "status", "iterations", "solve_s",
                                                              "predicted_q2_T")} for s in sols]
         return best
+
+    def _solve_signs(self, guesses: dict[float, tuple[tuple[np.ndarray, np.ndarray], dict[str, Any]]],
+                     verbose: bool, parallel: bool) -> list[Solution]:
+        """:meth:`solve` for each sign of ``guesses`` (in that order), in forked processes when ``parallel``.
+
+        A process that fails or dies without a result has its sign solved here instead.
+        """
+        import multiprocessing as mp
+
+        signs = list(guesses)
+        results: dict[float, Solution] = {}
+        if parallel and len(signs) > 1 and "fork" in mp.get_all_start_methods():
+            ctx = mp.get_context("fork")
+            procs = []
+            for sign in signs:
+                recv, send = ctx.Pipe(duplex=False)
+                p = ctx.Process(target=_solve_child, args=(self, sign, verbose, guesses[sign], send), daemon=True,
+                                name=f"trajopt-sign{sign:+.0f}")
+                p.start()
+                send.close()
+                procs.append((sign, p, recv))
+            try:
+                for sign, p, recv in procs:
+                    try:
+                        ok, value = recv.recv()
+                    except EOFError:  # the process died without a result
+                        ok, value = False, None
+                    p.join()
+                    if ok:
+                        results[sign] = value
+            finally:
+                for _, p, recv in procs:
+                    if p.is_alive():
+                        p.terminate()
+                        p.join()
+                    recv.close()
+        for sign in signs:
+            if sign not in results:
+                (X0, U0), info = guesses[sign]
+                results[sign] = self.solve(sign, verbose=verbose, guess=(X0, U0), guess_info=info)
+        return [results[sign] for sign in signs]
 
     # ------------------------------------------------------------------ checks
     def path_values(self, sol: Solution) -> np.ndarray:
@@ -585,5 +672,57 @@ class SwingUpOCP:
         return np.array(P).T
 
 
+def _solve_child(ocp: SwingUpOCP, sign: float, verbose: bool,
+                 guess: tuple[tuple[np.ndarray, np.ndarray], dict[str, Any]], conn: Any) -> None:
+    """In a forked process: one sign's :meth:`SwingUpOCP.solve`, sent back as ``(ok, solution)``."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C: the parent reports it
+    try:
+        (X0, U0), info = guess
+        conn.send((True, ocp.solve(sign, verbose=verbose, guess=(X0, U0), guess_info=info)))
+    except Exception as exc:  # the parent solves this sign itself
+        conn.send((False, f"{type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+def nearest_cached(scenario: Scenario, settings: OCPSettings, sign: float, cache_dir: Path | None = None,
+                   model_path: Path | None = None) -> tuple[Path, Solution] | None:
+    """The cached solution to start ``scenario``'s ``sign`` solve from, or ``None``.
+
+    Candidates: the readable solutions in the cache folder of this plant (same MJCF file name)
+    that end with that sign (``sign * q2(T) > 0``) and have this problem's nodes (the same
+    horizon and shooting interval).  Nearest first: the fewest differing scenario values and
+    settings other than ``q2_0`` (the limit profile, bounds, rate, platform limits, margins), then
+    the closest ``q2_0``, then the name (reproducible).  The problem itself, re-solved with
+    ``--force``, is its own nearest (distance 0).
+    """
+    folder = Path(cache_dir or default_cache_dir())
+    model_name = Path(model_path or default_model_path()).name
+    want = {k: getattr(scenario, k) for k in SCENARIO_KEYS}
+    best: tuple[tuple[int, float, str], Path, Solution] | None = None
+    for path in sorted(folder.glob("*.npz")) if folder.is_dir() else []:
+        try:
+            sol = Solution.load(path)
+        except TrajOptCacheCorrupt:
+            continue
+        meta = sol.meta
+        sc, st = meta.get("scenario"), meta.get("settings")
+        if not isinstance(sc, dict) or not isinstance(st, dict) or meta.get("model", model_name) != model_name:
+            continue
+        if not sign * float(meta.get("predicted_q2_T", sol.X[-1, 0])) > 0.0:
+            continue
+        if abs(float(meta["interval_s"]) - settings.interval_s) > 1e-12 \
+                or abs(len(sol.A) * settings.interval_s - scenario.duration_s) > 1e-9:
+            continue  # other nodes: not a guess for this problem
+        differ = sum(1 for k, v in want.items() if k != "q2_0" and sc.get(k) != v)
+        differ += sum(1 for k, v in asdict(settings).items() if st.get(k) != v)
+        rank = (differ, abs(float(sc.get("q2_0", math.inf)) - scenario.q2_0), path.name)
+        if best is None or rank < best[0]:
+            best = (rank, path, sol)
+    return None if best is None else (best[1], best[2])
+
+
 __all__ = ["TrajOptCacheMissing", "TrajOptCacheCorrupt", "SwingUpOCP", "OCPSettings", "PlanarSwing", "Solution",
-           "cache_path", "problem_key", "default_cache_dir", "Q5", "Q7"]
+           "cache_path", "problem_key", "default_cache_dir", "nearest_cached", "Q5", "Q7"]

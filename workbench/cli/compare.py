@@ -27,8 +27,7 @@ def positive_jobs(text: str) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from workbench.compare import DEFAULT_REFERENCES, default_jobs
-    from workbench.compare.config import TIMEOUT_PER_SIM_S, TIMEOUT_STARTUP_S
+    from workbench.compare.config import DEFAULT_REFERENCES, TIMEOUT_PER_SIM_S, TIMEOUT_STARTUP_S, default_jobs
 
     p = sub.add_parser(
         "compare", help="run references x initial angles and write the PDF report (the main job)",
@@ -47,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="also write the metrics list here (atomically)")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo filmstrip (and videos)")
     p.add_argument("--video", action="store_true", help="also write an MP4 per episode under DIR/videos/")
+    p.add_argument("--full-traces", action="store_true",
+                   help="write the traces in float64 (about 6 MB an episode) instead of the compact float32 layout "
+                   "(under 1 MB; all columns, what the report shows)")
     p.add_argument("--jobs", type=positive_jobs, default=None, metavar="N",
                    help=f"episodes run at once, each in its own process (default {default_jobs()}, the usable CPUs)")
     p.add_argument("--episode-timeout", type=finite_float(0.1, 1e6, "s", allow_inf=True), metavar="S",
@@ -75,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
         q2s = INITIAL_ANGLES
     config = CompareConfig(references=tuple(args.reference or DEFAULT_REFERENCES), q2_0=q2s, base=base,
                            jobs=args.jobs or default_jobs(), render=not args.no_render,
-                           video=args.video and not args.no_render, episode_timeout_s=args.episode_timeout)
+                           video=args.video and not args.no_render, episode_timeout_s=args.episode_timeout,
+                           full_traces=args.full_traces)
     try:
         result = compare(config, args.out, args.json)
     except EpisodeInterrupted as exc:

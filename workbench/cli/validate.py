@@ -7,9 +7,30 @@ import argparse
 from workbench.cli.common import finite_float, path_arg, seed_int
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    from workbench.plant.documented import DEFAULT_TOLERANCE
+class _Tolerance(argparse.Action):
+    """``--tolerance``: its help names the documented default, imported only when the help is shown.
 
+    (:mod:`workbench.plant.documented` loads the model's module and MuJoCo; ``--help`` should not.)
+    The default ``None`` is :func:`~workbench.analysis.validation.validate`'s: the documented tolerance.
+    """
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, values)
+
+    @property
+    def help(self) -> str:
+        from workbench.plant.documented import DEFAULT_TOLERANCE
+
+        return f"relative tolerance on the documented values (default {DEFAULT_TOLERANCE:g}, " \
+               f"i.e. {100 * DEFAULT_TOLERANCE:g} %%)"
+
+    @help.setter
+    def help(self, value: object) -> None:  # argparse assigns it; the property is the help
+        pass
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("validate", help="check the plant and controller against physics and the paper",
                        description="The model's physical values against the documented ones (masses, lengths, "
                        "inertias, Kinova's limits), the small-oscillation period (simulation vs python-control "
@@ -18,9 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", type=path_arg("file path"), metavar="FILE",
                    help="write the results JSON here (atomically)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the random state for the invariants (default 0)")
-    p.add_argument("--tolerance", type=finite_float(1e-9, 1.0, "(relative)"), default=DEFAULT_TOLERANCE,
-                   metavar="REL", help="relative tolerance on the documented values "
-                   f"(default {DEFAULT_TOLERANCE:g}, i.e. {100 * DEFAULT_TOLERANCE:g} %%)")
+    p.add_argument("--tolerance", type=finite_float(1e-9, 1.0, "(relative)"), default=None, action=_Tolerance,
+                   metavar="REL")
     p.set_defaults(func=run)
 
 

@@ -1,7 +1,7 @@
-"""What runs in a comparison's child processes: one episode, or the linearised analysis.
+"""What runs in a comparison's child processes: episodes (a pool of workers), or the linearised analysis.
 
-Each child writes its result (or its failure, on one line) as JSON to a file the parent
-reads; a child that dies without writing is reported by the parent from its exit code.
+Each episode's result (or its failure, on one line) is written as JSON to a file the parent
+reads; a process that dies without writing is reported by the parent from its exit code.
 """
 
 from __future__ import annotations
@@ -77,18 +77,28 @@ def _write_result(path: str, obj: dict[str, Any]) -> None:
 
 
 def episode_child(spec: str, name: str, scenario: dict[str, Any], trace_path: str, result_path: str,
-                  progress: Any, slot: int) -> None:
-    """Run one episode; write its metrics (``EpisodeMetrics.to_dict``) or its failure to ``result_path``."""
+                  progress: Any, slot: int, full_trace: bool = False) -> None:
+    """Run one episode in this process (its own); see :func:`run_episode`."""
     _quiet_child()
+    run_episode(spec, name, scenario, trace_path, result_path, progress, slot, full_trace)
+
+
+def run_episode(spec: str, name: str, scenario: dict[str, Any], trace_path: str, result_path: str,
+                progress: Any, slot: int, full_trace: bool = False, made: dict[str, Any] | None = None) -> None:
+    """Run one episode; write its metrics (``EpisodeMetrics.to_dict``) or its failure to ``result_path``.
+
+    The metrics come from the float64 trace in memory; the trace is saved compact (float32, what
+    the report needs) unless ``full_trace``.  ``made``: a worker's references, constructed once
+    per ``spec`` (:func:`fresh_reference`).
+    """
     try:
         import inspect
 
-        from workbench import references as refmod
         from workbench.analysis.metrics import episode_metrics
         from workbench.sim.runner import Episode
 
         sc = Scenario(**scenario)
-        ref = refmod.make(spec)
+        ref = fresh_reference(spec, made)
         episode = Episode(sc)
         kw: dict[str, Any] = {}
         if progress is not None and "progress" in inspect.signature(episode.run).parameters:
@@ -97,10 +107,68 @@ def episode_child(spec: str, name: str, scenario: dict[str, Any], trace_path: st
             kw["progress"] = report
         trace = episode.run(ref, name, **kw)
         metrics = episode_metrics(trace, sc, name, episode.plant.dt, amplitude=PAPER_AMPLITUDE)
-        trace.save(trace_path)
+        trace.save(trace_path, compact=not full_trace)
         _write_result(result_path, {"ok": True, "metrics": metrics.to_dict()})
     except Exception as exc:  # the reference may fail in any way: record it, let the others run
         _write_result(result_path, {"ok": False, "status": "failed", "reason": one_line(exc)})
+
+
+#: in ``made``: a reference that cannot be deep-copied (it is constructed for each episode)
+_NOT_COPIED = object()
+
+
+def fresh_reference(spec: str, made: dict[str, Any] | None = None) -> Any:
+    """A reference of ``spec`` as just constructed, for one episode.
+
+    With ``made`` (a worker's), it is constructed once per ``spec`` and each episode gets a
+    deep copy of that untouched instance (a policy is loaded once per worker, not per episode);
+    one that cannot be deep-copied is constructed for every episode.  A constructor that raises
+    is not remembered: every episode of it reports the failure.
+    """
+    import copy
+
+    from workbench import references as refmod
+
+    if made is None:
+        return refmod.make(spec)
+    proto = made.get(spec)
+    if proto is None:
+        proto = refmod.make(spec)
+        try:
+            ref = copy.deepcopy(proto)
+        except Exception:  # e.g. a handle or a lock inside: constructed anew each time
+            made[spec] = _NOT_COPIED
+            return proto
+        made[spec] = proto
+        return ref
+    if proto is _NOT_COPIED:
+        return refmod.make(spec)
+    return copy.deepcopy(proto)
+
+
+def worker_main(conn: Any, progress: Any) -> None:
+    """A comparison's worker process: runs the episodes it is sent, one at a time, until told to stop.
+
+    Each message is the argument tuple of :func:`run_episode` (without ``made``), answered, once
+    its result file is written, by the same tuple's result path; ``None`` (or the comparison
+    closing the pipe) ends the worker.  It imports once and keeps each reference it constructed
+    (:func:`fresh_reference`); a crash ends only it (the comparison starts another).
+    """
+    _quiet_child()
+    made: dict[str, Any] = {}
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        spec, name, scenario, trace_path, result_path, slot, full_trace = task
+        run_episode(spec, name, scenario, trace_path, result_path, progress, slot, full_trace, made)
+        try:
+            conn.send(result_path)
+        except (BrokenPipeError, OSError):
+            return
 
 
 def analysis_child(scenario: dict[str, Any], result_path: str) -> None:

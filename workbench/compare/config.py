@@ -43,6 +43,8 @@ class CompareConfig:
     filmstrip_times: tuple[float, ...] = FILMSTRIP_TIMES
     #: wall-clock limit of one episode [s]; ``None``: :func:`default_episode_timeout` of its duration; inf: none
     episode_timeout_s: float | None = None
+    #: traces in float64 (``Trace.save``'s full layout) instead of the compact float32 one the report needs
+    full_traces: bool = False
 
     def __post_init__(self) -> None:
         if not self.references:

@@ -78,6 +78,9 @@ class RunSettings:
     mode: str = ""
     gains: GainSettings | None = None
     cond_limit: float | None = None
+    # the platform wrench (F_x, F_y, tau_z) that holds the home pose at rest against gravity,
+    # the swing axis passive: what every reference's thrust includes before it moves [N, N, N m]
+    rest_wrench: tuple[float, ...] = ()
     error: str | None = None  # what could not be captured
 
 

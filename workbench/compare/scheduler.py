@@ -1,17 +1,22 @@
 """Scheduling a comparison: up to ``jobs`` child processes busy, episodes first, then frames.
 
-Every episode runs in a child process (forked where the platform allows, so nothing is
-imported twice); whatever happens in one of them — an exception, a divergence, even a crash
-of the interpreter — becomes that episode's ``status`` and ``reason`` and the others complete.
-The filmstrip frames (and ``--video`` MP4s) are rendered by :mod:`workbench.sim.render` in
-child processes as soon as the episode they show has finished; the linearised analysis runs
-in a child beside the episodes.
+The episodes run in a pool of up to ``jobs`` worker processes (forked where the platform
+allows, so nothing is imported twice), each running one episode at a time, many in its life
+(:func:`~workbench.compare.children.worker_main`): a worker imports once and constructs each
+reference once (a policy is loaded once per worker; every episode gets a fresh copy), and a
+worker is given, where it can, the episodes of a reference it already holds.  Whatever happens
+in an episode -- an exception, a divergence, even a crash of the interpreter -- becomes that
+episode's ``status`` and ``reason`` and the others complete: a worker that dies takes only its
+current episode with it and the next episode gets a new worker.  The filmstrip frames (and
+``--video`` MP4s) are rendered by :mod:`workbench.sim.render` in child processes as soon as the
+episode they show has finished; the linearised analysis runs in a child beside the episodes.
 
-Every child has a wall-clock limit (:meth:`CompareConfig.episode_limit_s`): an episode past it
-is killed and marked ``timeout``.  The children keep the comparison's signal dispositions: where
-it ignores Ctrl-C (``trap '' INT``), so do they.  A child killed by an interrupting signal
-(:data:`INTERRUPTS`) that the comparison did not get itself ends the run as interrupted
-(:class:`EpisodeInterrupted`): nothing is installed over the previous outputs.
+Every episode has a wall-clock limit (:meth:`CompareConfig.episode_limit_s`) from when its
+worker takes it: past it the worker is killed and the episode marked ``timeout``.  The children
+keep the comparison's signal dispositions: where it ignores Ctrl-C (``trap '' INT``), so do they.
+A child killed by an interrupting signal (:data:`INTERRUPTS`) that the comparison did not get
+itself ends the run as interrupted (:class:`EpisodeInterrupted`): nothing is installed over the
+previous outputs.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing.connection import wait as mp_wait
 from pathlib import Path
 from typing import Any
@@ -33,7 +38,7 @@ import numpy as np
 
 import workbench.sim.render as rendermod
 from workbench.analysis.metrics import EpisodeMetrics
-from workbench.compare.children import analysis_child, episode_child
+from workbench.compare.children import analysis_child, worker_main
 from workbench.compare.config import CompareConfig
 from workbench.compare.outputs import WORK_DIR
 from workbench.compare.results import EpisodeOutcome, ReferenceInfo, RenderSummary
@@ -74,15 +79,26 @@ def _signal_name(number: int) -> str:
 
 
 @dataclass
+class _Worker:
+    """A worker process of the pool, its end of the pipe, the references it holds and its episode."""
+
+    process: Any
+    conn: Any
+    specs: set[str]
+    task: _Task | None = None
+
+
+@dataclass
 class _Task:
     kind: str  # "episode" | "analysis" | "render"
     key: str
     start: Callable[[], Any]
-    handle: Any = None
+    handle: Any = None  # the process (analysis, render) or the _Worker (episode)
     backend: str | None = None
     episode: EpisodeOutcome | None = None
     job_path: Path | None = None
     slot: int = 0
+    batch: list[_Task] = field(default_factory=list)  # a render child's jobs (one task per episode)
     started: float = 0.0  # time.monotonic() at its start
     limit_s: float = math.inf  # wall-clock limit
     killed: bool = False  # by us (its time limit)
@@ -106,6 +122,7 @@ class Scheduler:
         self.pending: list[_Task] = []
         self.render_pending: list[_Task] = []
         self.running: list[_Task] = []
+        self.workers: list[_Worker] = []
         self.analysis: dict[str, Any] | None = None
         self.render = RenderSummary(requested=config.render)
         self.backends = rendermod.candidate_backends()
@@ -142,18 +159,69 @@ class Scheduler:
             self.pending.append(_Task("analysis", "analysis", self._start_analysis,
                                       limit_s=self.config.helper_limit_s(self.config.base)))
         for e, slot in runnable:
-            self.pending.append(_Task("episode", e.stem, self._starter(e, slot), episode=e, slot=slot,
+            self.pending.append(_Task("episode", e.stem, lambda: None, episode=e, slot=slot,
                                       limit_s=self.config.episode_limit_s(e.scenario)))
 
-    def _starter(self, e: EpisodeOutcome, slot: int) -> Callable[[], Any]:
-        def start() -> Any:
-            p = self.ctx.Process(target=episode_child, name=f"episode-{e.stem}", daemon=True,
-                                 args=(e.reference.spec, e.reference.name, e.scenario.to_dict(),
-                                       str(self.staging / "traces" / f"{e.stem}.npz"),
-                                       str(self.work / f"{e.stem}.json"), self.progress, slot))
-            p.start()
-            return p
-        return start
+    # ---- the pool
+    def _spawn_worker(self) -> _Worker:
+        ours, theirs = self.ctx.Pipe()
+        p = self.ctx.Process(target=worker_main, name=f"compare-worker-{len(self.workers)}", daemon=True,
+                             args=(theirs, self.progress))
+        p.start()
+        theirs.close()
+        w = _Worker(p, ours, set())
+        self.workers.append(w)
+        return w
+
+    def _next_episode(self) -> tuple[_Task, _Worker]:
+        """The pending episode to start and the worker for it (there is room for one more task).
+
+        An idle worker that holds the reference of a pending episode takes the first such;
+        otherwise the first episode of a reference no worker holds (else the first episode) goes
+        to an idle worker, the one holding least, or to a new one.
+        """
+        episodes = [t for t in self.pending if t.kind == "episode"]
+        idle = sorted((w for w in self.workers if w.task is None), key=lambda w: len(w.specs))
+        for w in idle:
+            for t in episodes:
+                if t.episode is not None and t.episode.reference.spec in w.specs:
+                    return t, w
+        held = {spec for w in self.workers for spec in w.specs}
+        task = next((t for t in episodes if t.episode is not None and t.episode.reference.spec not in held),
+                    episodes[0])
+        return task, (idle[0] if idle else self._spawn_worker())
+
+    def _start_episode(self) -> _Task:
+        task, w = self._next_episode()
+        self.pending.remove(task)
+        e = task.episode
+        assert e is not None
+        w.task = task
+        w.specs.add(e.reference.spec)
+        task.handle = w
+        w.conn.send((e.reference.spec, e.reference.name, e.scenario.to_dict(),
+                     str(self.staging / "traces" / f"{e.stem}.npz"), str(self.work / f"{e.stem}.json"),
+                     task.slot, self.config.full_traces))
+        return task
+
+    def _retire(self, w: _Worker) -> None:
+        """Drop a worker from the pool (a dead one is joined; a live one told to stop)."""
+        if w in self.workers:
+            self.workers.remove(w)
+        if w.process.is_alive():
+            try:
+                w.conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        else:
+            w.process.join()
+        w.conn.close()
+
+    def _retire_idle(self) -> None:
+        """Once no episode is left to start, the idle workers stop (what they hold is freed)."""
+        if not any(t.kind == "episode" for t in self.pending):
+            for w in [w for w in self.workers if w.task is None]:
+                self._retire(w)
 
     def _start_analysis(self) -> Any:
         p = self.ctx.Process(target=analysis_child, name="analysis", daemon=True,
@@ -165,8 +233,19 @@ class Scheduler:
     def _finish_episode(self, task: _Task) -> None:
         e = task.episode
         assert e is not None
-        p = task.handle
+        w = task.handle
         slot = task.slot
+        answered = False
+        if not task.killed and w.conn.poll():
+            try:
+                w.conn.recv()
+                answered = True
+            except (EOFError, OSError):  # the worker died: its pipe closed
+                pass
+        w.task = None
+        if not answered:  # dead (or killed by us): out of the pool
+            w.process.join()
+            self._retire(w)
         result_file = self.work / f"{e.stem}.json"
         if result_file.exists():  # written atomically, after the trace: complete (even if it ran out of time just then)
             res = json.loads(result_file.read_text())
@@ -174,7 +253,7 @@ class Scheduler:
             res = {"ok": False, "status": "timeout",
                    "reason": f"no result within {task.limit_s:g} s (the episode's time limit, --episode-timeout)"}
         else:
-            code = p.exitcode
+            code = w.process.exitcode
             self._check_interrupted(code, f"episode {e.stem}")
             if code is not None and code < 0:
                 why = f"killed by signal {_signal_name(-code)}"
@@ -214,6 +293,13 @@ class Scheduler:
         job.write(job_path)
         self.render_pending.append(_Task("render", e.stem, lambda: None, episode=e, job_path=job_path))
 
+    def _render_batch(self) -> _Task:
+        """The queued render jobs shared out over the free slots: one child takes several (one start-up)."""
+        free = max(1, self.config.jobs - len(self.running))
+        size = -(-len(self.render_pending) // free)
+        batch, self.render_pending = self.render_pending[:size], self.render_pending[size:]
+        return _Task("render", ",".join(t.key for t in batch), lambda: None, episode=batch[0].episode, batch=batch)
+
     def _start_render(self, task: _Task) -> bool:
         if self.render.unavailable:
             return False
@@ -221,34 +307,49 @@ class Scheduler:
         if backend is None:
             return False
         task.backend = backend
-        task.handle = rendermod.start(task.job_path, backend)  # type: ignore[arg-type]
+        task.handle = rendermod.start([t.job_path for t in task.batch], backend)  # type: ignore[misc]
         return True
 
     def _finish_render(self, task: _Task) -> None:
         proc = task.handle
         err = proc.stderr.read() if proc.stderr else ""
         proc.stderr and proc.stderr.close()
-        e = task.episode
-        assert e is not None and task.backend is not None
+        assert task.backend is not None
+        episodes = [t.episode for t in task.batch if t.episode is not None]
         if task.killed:
-            e.render_error = f"rendering took longer than {task.limit_s:g} s (stopped)"
+            for e in episodes:
+                e.render_error = f"rendering took longer than {task.limit_s:g} s (stopped)"
             return
-        self._check_interrupted(proc.returncode, f"the rendering of {e.stem}")
-        if proc.returncode == 0:
-            self.render.backend = task.backend
-            frames_out = self.work / f"{e.stem}.frames.npz"
-            if frames_out.exists():
-                with np.load(frames_out) as z:
-                    e.frames = {k: np.asarray(z[k]) for k in z.files}
-        elif proc.returncode == rendermod.EXIT_NO_GL and self.render.backend is None:
+        self._check_interrupted(proc.returncode, f"the rendering of {', '.join(e.stem for e in episodes)}")
+        if proc.returncode == rendermod.EXIT_NO_GL and self.render.backend is None:
             self.render.failures[task.backend] = rendermod.last_line(err)
             if all(b in self.render.failures for b in self.backends):
                 self.render.unavailable = "; ".join(f"{b}: {why}" for b, why in self.render.failures.items())
                 self.render_pending.clear()
             else:
-                self.render_pending.insert(0, task)  # again, with the next backend
-        else:
-            e.render_error = rendermod.last_line(err)
+                self.render_pending[:0] = task.batch  # again, with the next backend
+            return
+        rendered = False
+        for t in task.batch:
+            e = t.episode
+            assert e is not None and t.job_path is not None
+            failed = rendermod.error_path(t.job_path)
+            if failed.exists():
+                e.render_error = failed.read_text().strip()
+                continue
+            if proc.returncode != 0:  # one job, or the child died: what it wrote before is kept
+                job = rendermod.RenderJob.read(t.job_path)
+                wrote = [Path(f).exists() for f in (job.frames_out, job.video_out) if f]
+                if len(task.batch) == 1 or not wrote or not all(wrote):
+                    e.render_error = rendermod.last_line(err)
+                    continue
+            rendered = True
+            frames_out = self.work / f"{e.stem}.frames.npz"
+            if frames_out.exists():
+                with np.load(frames_out) as z:
+                    e.frames = {k: np.asarray(z[k]) for k in z.files}
+        if rendered:
+            self.render.backend = task.backend
 
     def _finish(self, task: _Task) -> None:
         if task.kind == "episode":
@@ -271,6 +372,8 @@ class Scheduler:
         h = task.handle
         if task.kind == "render":
             return h.poll() is not None
+        if task.kind == "episode":  # answered (or its pipe closed), or the worker is gone
+            return h.conn.poll() or h.process.exitcode is not None
         return h.exitcode is not None
 
     def _update_bar(self) -> None:
@@ -302,10 +405,13 @@ class Scheduler:
             while self.pending or self.render_pending or self.running:
                 while len(self.running) < self.config.jobs and (self.pending or self.render_pending):
                     if self.pending:
-                        task = self.pending.pop(0)
-                        task.handle = task.start()
+                        if self.pending[0].kind == "episode":
+                            task = self._start_episode()
+                        else:
+                            task = self.pending.pop(0)
+                            task.handle = task.start()
                     else:
-                        task = self.render_pending.pop(0)
+                        task = self._render_batch()
                         if not self._start_render(task):
                             continue
                         task.limit_s = self.config.helper_limit_s(task.episode.scenario)  # type: ignore[union-attr]
@@ -316,7 +422,12 @@ class Scheduler:
                     break
                 now = time.monotonic()
                 wait_s = min([0.25] + [max(0.0, t.started + t.limit_s - now) for t in self.running])
-                handles = [t.handle.sentinel for t in self.running if t.kind != "render"]
+                handles: list[Any] = []
+                for t in self.running:
+                    if t.kind == "episode":
+                        handles += [t.handle.conn, t.handle.process.sentinel]
+                    elif t.kind != "render":
+                        handles.append(t.handle.sentinel)
                 if handles:
                     mp_wait(handles, timeout=wait_s)
                 else:
@@ -324,12 +435,14 @@ class Scheduler:
                 self._stop_overdue()
                 for task in [t for t in self.running if self._done(t)]:
                     self.running.remove(task)
-                    if task.kind != "render":
+                    if task.kind not in ("render", "episode"):
                         task.handle.join()
                     self._finish(task)
+                self._retire_idle()
                 self._update_bar()
         finally:
             self._kill_all(self.running)
+            self._stop_workers()
             self.bar.close()
         if render_t0 is not None:
             self.render.wall_s = time.perf_counter() - render_t0
@@ -337,31 +450,44 @@ class Scheduler:
             self.render.backend_description = rendermod.describe_backend(self.render.backend)
 
     def _stop_overdue(self) -> None:
-        """Kill every child past its time limit; it is then finished as ``timeout``."""
+        """Kill every child past its time limit (an episode's worker); it is then finished as ``timeout``."""
         now = time.monotonic()
         for task in self.running:
             if not task.killed and now - task.started > task.limit_s and not self._done(task):
                 task.killed = True
+                proc = task.handle.process if task.kind == "episode" else task.handle
                 try:
-                    task.handle.kill()  # SIGKILL: a reference may ignore or handle anything gentler
+                    proc.kill()  # SIGKILL: a reference may ignore or handle anything gentler
                 except Exception:  # already gone
                     pass
                 if task.kind == "render":
-                    task.handle.wait()
+                    proc.wait()
                 else:
-                    task.handle.join()
+                    proc.join()
+
+    def _stop_workers(self) -> None:
+        """At the end (or on an error): the idle workers are told to stop, any still there after 5 s killed."""
+        workers = list(self.workers)
+        for w in workers:
+            self._retire(w)
+        deadline = time.monotonic() + 5.0
+        for w in workers:
+            w.process.join(timeout=max(0.0, deadline - time.monotonic()))
+            if w.process.exitcode is None:
+                w.process.kill()
+                w.process.join()
 
     @staticmethod
     def _kill_all(tasks: list[_Task]) -> None:
         """Stop the children still running: SIGTERM, then SIGKILL for those still there after 5 s."""
         for task in tasks:
             try:
-                task.handle.terminate()
+                (task.handle.process if task.kind == "episode" else task.handle).terminate()
             except Exception:  # already gone
                 pass
         deadline = time.monotonic() + 5.0
         for task in tasks:
-            h = task.handle
+            h = task.handle.process if task.kind == "episode" else task.handle
             try:
                 if task.kind == "render":
                     try:

@@ -6,6 +6,8 @@ model file, so one capture in the parent describes them all; the report prints i
 
 from __future__ import annotations
 
+import numpy as np
+
 from workbench.compare.references import shown_path
 from workbench.compare.results import GainSettings, RunSettings
 from workbench.scenario import Scenario
@@ -29,7 +31,12 @@ def capture_settings(base: Scenario) -> RunSettings:
         plant = Plant.load(path, platform_limits=PlatformLimits(base.platform_force_N, base.platform_torque_Nm))
     except Exception as exc:  # every episode failed on the same cause and says so in the table
         return RunSettings(model_path=shown_path(path), error=f"plant: {_one_line(exc)}")
-    kw = dict(model_path=shown_path(plant.path or path), timestep_s=plant.dt, total_mass_kg=plant.total_mass(),
+    g = plant.gravity(plant.home_q)
+    d = plant.set_state(plant.home_q, np.zeros(len(plant.home_q)))
+    # tau_p = J_u^T u_p (paper eq. 1) holding g on q1 and q3; q2 is passive (it settles at its equilibrium)
+    rest = np.linalg.solve(plant.J_u(d).T, np.array([g[0], 0.0, g[2]]))
+    kw = dict(model_path=shown_path(plant.path or path), rest_wrench=tuple(float(v) for v in rest),
+              timestep_s=plant.dt, total_mass_kg=plant.total_mass(),
               arm_mass_kg=plant.arm_mass(), platform_force_N=plant.platform_limits.force_N,
               platform_torque_Nm=plant.platform_limits.torque_Nm,
               torque_limit=tuple(float(v) for v in plant.torque_limit),

@@ -159,7 +159,10 @@ class FastHierarchicalController:
         self._warm = np.zeros((2, 2 + NV))
         self._views: _DataViews | None = None
         self._params = np.zeros(P_LEN)
+        self._limit = float(cond_limit)  # cond_limit as the parameters last read it
         self._no_ctrl = np.zeros(NV)  # compute()'s ctrl target (unused)
+        # the kernel's arguments after the reference: the same arrays for the controller's lifetime
+        self._state = (self._params, self._topo, self._W2, self._W6, self._WV, self._warm)
 
     # ------------------------------------------------------------ settings (held by the clear controller)
     mode = _setting("mode")
@@ -195,6 +198,7 @@ class FastHierarchicalController:
         p[P_ARM:P_ARM + NV] = self.plant.model.dof_armature
         self._ref_seen = ref
         self._params_fresh = True
+        self._limit = float(self.cond_limit)
         return p
 
     # ------------------------------------------------------------ eq. 9
@@ -216,19 +220,44 @@ class FastHierarchicalController:
         views = self._views
         if views is None or views.d is not d:
             views = self._views = _DataViews(d)
-        params = self._params if self._params_fresh and self.task1.ref is self._ref_seen else self._refresh_params()
+        if not (self._params_fresh and self._clear.task1.ref is self._ref_seen):
+            self._refresh_params()
         out = np.empty(O_LEN)
-        status, cond, kappa_f = control(*views.args, ref.q, ref.qd, ref.qdd, params, self._topo,
-                                        self._W2, self._W6, self._WV, self._warm, out, ctrl)
+        status, cond, kappa_f = control(*views.args, ref.q, ref.qd, ref.qdd, *self._state, out, ctrl)
+        if status != 0 or not kappa_f <= self._limit:
+            cond = self.settle(status, out, ctrl)
+        return FastControlOutput(out, cond)
+
+    def settle(self, status: int, out: np.ndarray, ctrl: np.ndarray) -> float:
+        """After a kernel call that did not decide (``status != 0`` or the bound above ``cond_limit``):
+        the condition number by the SVD, as the clear version; ``ctrl`` written if the state is accepted.
+
+        Raises :class:`SingularJacobian` where it exceeds ``cond_limit`` (or a factorisation failed).
+        """
         if status == 2:
             raise SingularJacobian(f"cond(J_bar) = inf exceeds {self.cond_limit:.3g}")
-        if not kappa_f <= self.cond_limit or status != 0:
-            # the cheap bound does not decide (or the iteration did not settle): the SVD, as the clear version
-            cond = float(np.linalg.cond(self._W2[S_JB]))
-            if not np.isfinite(cond) or cond > self.cond_limit:
-                raise SingularJacobian(f"cond(J_bar) = {cond:.3g} exceeds {self.cond_limit:.3g}")
-            ctrl[:] = out[O_CTRL:O_CTRL + NV]
-        return FastControlOutput(out, cond)
+        cond = float(np.linalg.cond(self._W2[S_JB]))
+        if not np.isfinite(cond) or cond > self.cond_limit:
+            raise SingularJacobian(f"cond(J_bar) = {cond:.3g} exceeds {self.cond_limit:.3g}")
+        ctrl[:] = out[O_CTRL:O_CTRL + NV]
+        return cond
+
+    def kernel_call(self, d: mujoco.MjData, ref: TaskReference, out: np.ndarray,
+                    ctrl: np.ndarray) -> tuple[Any, tuple, float]:
+        """``(kernel, args, cond_limit)`` for the closed loop's own calls of the kernel on ``d`` and ``ref``.
+
+        ``kernel(*args)`` is :meth:`compute_ctrl` without its Python layer: it reads ``ref``'s
+        arrays (updated in place by the caller), writes the output buffer into ``out`` and the
+        controls into ``ctrl``, and returns ``(status, cond, bound)``; where ``status != 0`` or
+        ``not bound <= cond_limit``, :meth:`settle` decides.  Valid while no setting changes
+        (the parameters are refreshed here).
+        """
+        views = self._views
+        if views is None or views.d is not d:
+            views = self._views = _DataViews(d)
+        if not (self._params_fresh and self._clear.task1.ref is self._ref_seen):
+            self._refresh_params()
+        return control, (*views.args, ref.q, ref.qd, ref.qdd, *self._state, out, ctrl), self._limit
 
     @staticmethod
     def actuator_controls(out: ControlOutput) -> np.ndarray:

@@ -11,11 +11,18 @@
 * :class:`FastReferenceLimiter` (``accel_limit = inf``): bounds and rate only, as the workbench
   did before the acceleration bound; :class:`ReferenceLimiter` is its clear numpy version
   (``tests/test_fast.py`` holds the two equal).
+
+Speed: the closed loop runs :class:`ReferenceShaper`'s arithmetic compiled
+(:func:`compiled_shaper_step`, one numba call a step writing the command into preallocated
+arrays; its state moves in and out with :meth:`ReferenceShaper.export_state` /
+:meth:`ReferenceShaper.import_state`); :meth:`ReferenceShaper.step` stays the plain-Python
+version, which ``tests/test_fast.py`` holds the compiled one equal to, bit for bit.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -239,6 +246,145 @@ class ReferenceShaper:
         cmd = TaskReference.elbows(r0, r1, v0, v1, a0, a1)
         self._last = (key, cmd)
         return cmd
+
+
+    # ---- the compiled path's state (see compiled_shaper_step)
+    def export_state(self, buf: np.ndarray) -> None:
+        """The parameters and the state into ``buf`` (:data:`SHAPER_LEN` floats) for :func:`compiled_shaper_step`."""
+        buf[_S_LO], buf[_S_HI], buf[_S_RATE], buf[_S_ACC], buf[_S_DT] = self.lo, self.hi, self.rate, self.accel, self.dt
+        buf[_S_REACH], buf[_S_LIN] = self._reach, self._linear_speed
+        buf[_S_KP], buf[_S_KV], buf[_S_BRAKE] = self.KP, self.KV, self.BRAKE
+        buf[_S_R], buf[_S_R + 1] = self._r
+        buf[_S_V], buf[_S_V + 1] = self._v
+        buf[_S_A], buf[_S_A + 1] = self._a
+        buf[_S_STARTED] = 1.0 if self._started else 0.0
+        buf[_S_CLAMPED] = self.clamped_steps
+
+    def import_state(self, buf: np.ndarray) -> None:
+        """Take back the state :func:`compiled_shaper_step` left in ``buf``."""
+        self._r = [float(buf[_S_R]), float(buf[_S_R + 1])]
+        self._v = [float(buf[_S_V]), float(buf[_S_V + 1])]
+        self._a = [float(buf[_S_A]), float(buf[_S_A + 1])]
+        self._started = bool(buf[_S_STARTED] != 0.0)
+        self.clamped_steps = int(buf[_S_CLAMPED])
+        self._last = None  # the identity cache of step(): its command may be out of date
+
+
+# ---- the compiled shaper: ReferenceShaper's arithmetic, operation for operation
+# ``buf``: the parameters, then the state (r, v, a per elbow, started, clamped steps);
+# ``smp``: a sample (pack_sample); ``cmd``: rows q, qd, qdd of a TaskReference (q5 at 1, q7 at 3).
+# Python's min(a, b) is ``b if b < a else a`` and max(a, b) ``b if b > a else a``: written out so
+# that a signed zero or a tie gives what the plain version gives.
+(_S_LO, _S_HI, _S_RATE, _S_ACC, _S_DT, _S_REACH, _S_LIN, _S_KP, _S_KV, _S_BRAKE) = range(10)
+_S_R, _S_V, _S_A = 10, 12, 14  # two entries each (q5, q7)
+_S_STARTED, _S_CLAMPED = 16, 17
+#: floats of a compiled shaper's ``buf``
+SHAPER_LEN = 18
+#: floats of a packed sample: q (2), qd (2), qdd (2), has qd, has qdd
+SAMPLE_LEN = 8
+
+
+def pack_sample(sample: ElbowSample, smp: np.ndarray) -> None:
+    """``sample`` into ``smp`` (:data:`SAMPLE_LEN` floats) for :func:`compiled_shaper_step`."""
+    q, qd, qdd = sample.q, sample.qd, sample.qdd
+    smp[0], smp[1] = float(q[0]), float(q[1])
+    if qd is None:
+        smp[6] = 0.0
+    else:
+        smp[2], smp[3], smp[6] = float(qd[0]), float(qd[1]), 1.0
+    if qdd is None:
+        smp[7] = 0.0
+    else:
+        smp[4], smp[5], smp[7] = float(qdd[0]), float(qdd[1]), 1.0
+
+
+def _braking_speed(distance: float, accel: float, dt: float) -> float:
+    if distance <= 0.0:
+        return 0.0
+    half = 0.5 * accel * dt
+    x = math.sqrt(2.0 * accel * distance + half * half) - half
+    return 0.0 if 0.0 > x else x
+
+
+def _shape_axis(buf: np.ndarray, i: int, q: float, has_qd: bool, qd: float, has_qdd: bool, qdd: float,
+                cmd: np.ndarray, col: int) -> bool:
+    dt, A, R, lo, hi = buf[_S_DT], buf[_S_ACC], buf[_S_RATE], buf[_S_LO], buf[_S_HI]
+    r, v, a = buf[_S_R + i], buf[_S_V + i], buf[_S_A + i]
+    if buf[_S_STARTED] != 0.0:
+        r, v = r + v * dt + 0.5 * a * dt * dt, v + a * dt
+        if r > hi:
+            r, v = hi, (0.0 if 0.0 < v else v)
+        elif r < lo:
+            r, v = lo, (0.0 if 0.0 > v else v)
+    qs = lo if q < lo else hi if q > hi else q
+    vs = (-R if qd < -R else R if qd > R else qd) if has_qd else 0.0
+    acc_ff = qdd if has_qdd else 0.0
+    if qs != q:
+        vs, acc_ff = 0.0, 0.0
+    e = qs - r
+    if -1e-9 <= e <= 1e-9 and -1e-6 <= vs - v <= 1e-6 and -A <= acc_ff <= A:
+        r, v, acc = qs, vs, acc_ff
+        shaped = qs != q
+    else:
+        ae = e if e > 0.0 else -e
+        approach = buf[_S_KP] * ae
+        if approach > buf[_S_LIN]:
+            b = _k_braking(ae, buf[_S_BRAKE] * A, dt)
+            approach = b if b < approach else approach
+        v_des = vs + approach if e > 0.0 else vs - approach
+        v_des = -R if v_des < -R else R if v_des > R else v_des
+        acc = acc_ff + buf[_S_KV] * (v_des - v)
+        shaped = True
+    d_hi, d_lo = hi - r, r - lo
+    reach = buf[_S_REACH]
+    if d_hi > reach:
+        v_hi = R
+    else:
+        b = _k_braking(d_hi, A, dt)
+        v_hi = b if b < R else R
+    if d_lo > reach:
+        v_lo = -R
+    else:
+        b = _k_braking(d_lo, A, dt)
+        v_lo = -(b if b < R else R)
+    a_hi, a_lo = (v_hi - v) / dt, (v_lo - v) / dt
+    acc = a_lo if acc < a_lo else a_hi if acc > a_hi else acc
+    acc = -A if acc < -A else A if acc > A else acc
+    buf[_S_R + i], buf[_S_V + i], buf[_S_A + i] = r, v, acc
+    cmd[0, col], cmd[1, col], cmd[2, col] = r, v, acc
+    return shaped
+
+
+def _shape_step(buf: np.ndarray, smp: np.ndarray, cmd: np.ndarray) -> None:
+    """One :meth:`ReferenceShaper.step` on ``buf``'s state; the command into ``cmd`` (in place)."""
+    has_qd, has_qdd = smp[6] != 0.0, smp[7] != 0.0
+    s0 = _k_axis(buf, 0, smp[0], has_qd, smp[2], has_qdd, smp[4], cmd, 1)
+    s1 = _k_axis(buf, 1, smp[1], has_qd, smp[3], has_qdd, smp[5], cmd, 3)
+    buf[_S_STARTED] = 1.0
+    if s0 or s1:
+        buf[_S_CLAMPED] += 1.0
+
+
+# the callees the kernels call: these plain functions until compiled_shaper_step compiles them
+# (so that importing the references does not import numba)
+_k_braking: Any = _braking_speed
+_k_axis: Any = _shape_axis
+_compiled: dict[str, Any] = {}
+
+
+def compiled_shaper_step() -> Any:
+    """The compiled ``step(buf, smp, cmd)`` of :class:`ReferenceShaper` (compiled on first use, cached on disk)."""
+    fn = _compiled.get("step")
+    if fn is None:
+        from numba import njit
+
+        from workbench.control.layout import JIT
+
+        global _k_braking, _k_axis
+        _k_braking = njit(**JIT)(_braking_speed)
+        _k_axis = njit(**JIT)(_shape_axis)
+        fn = _compiled["step"] = njit(**JIT)(_shape_step)
+    return fn
 
 
 def make_shaper(scenario: Scenario, dt: float, q0: np.ndarray) -> ReferenceShaper | FastReferenceLimiter:

@@ -10,9 +10,11 @@ Pages (:func:`page_plan` lists them for a given result), one module per page fam
 4. ``overlays``: one page per initial angle: q2(t) and swing energy; task-1 errors; platform wrench;
 5. ``figures``: the paper's figure set with one column per reference: platform swing, task-1
    behaviour, arm joints, the commanded q5_ref/q7_ref;
-6. ``training``: for each reference that declares a training curve, its mean episodic reward;
-7. ``filmstrip``: MuJoCo frames at the paper's instants (:data:`workbench.paper.FILMSTRIP_TIMES`);
-8. ``analysis``: the hanging equilibrium's modes (python-control) beside the simulated swing period.
+6. ``phase``: each reference's commanded q5_ref, q7_ref beside the optimum's, against the phase of
+   the swing (a row per reference, a column per initial angle), the last half swing marked;
+7. ``training``: for each reference that declares a training curve, its mean episodic reward;
+8. ``filmstrip``: MuJoCo frames at the paper's instants (:data:`workbench.paper.FILMSTRIP_TIMES`);
+9. ``analysis``: the hanging equilibrium's modes (python-control) beside the simulated swing period.
 
 ``format`` holds what they share; ``build`` puts them in order and writes the PDF.
 """

@@ -15,6 +15,7 @@ from workbench.report.filmstrip import filmstrip_pages
 from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, footer, frames_ok
 from workbench.report.headline import bars_page
 from workbench.report.overlays import overlay_page
+from workbench.report.phase import PHASE_TITLE, phase_page_count, phase_pages
 from workbench.report.tables import table_page_count, table_pages
 from workbench.report.title import title_page
 from workbench.report.training import page_title, training_page
@@ -34,6 +35,7 @@ def page_plan(result: CompareResult) -> list[str]:
     plan += [f"Overlays, q2(0) = {fmt_q2(q)} rad" for q in result.config.q2_0]
     for title in FIGURE_SET:
         plan += [title] * ref_pages
+    plan += [PHASE_TITLE] * phase_page_count(result)
     plan += [page_title(r) for r in result.references if r.training_curve is not None]
     film = result.filmstrip_episodes()
     plan += ["Filmstrip"] * (len(chunks(film, MAX_COLUMNS)) if frames_ok(result) else 1)
@@ -48,6 +50,7 @@ def build_pages(result: CompareResult) -> list[Figure]:
     pages.append(bars_page(result))
     pages += [overlay_page(result, q) for q in result.config.q2_0]
     pages += figure_set(result)
+    pages += phase_pages(result)
     pages += [training_page(r) for r in result.references if r.training_curve is not None]
     pages += filmstrip_pages(result)
     pages.append(analysis_page(result))

@@ -49,6 +49,36 @@ def qcol(k: int) -> int:
     return k - 1
 
 
+# ----------------------------------------------------------------------------- what the thrust means
+#: below this static wrench [N] the plant hangs level: the thrust columns are the swing-up's own cost
+LEVEL_REST_N = 1e-3
+
+
+def _sci(v: float) -> str:
+    return f"{v:.0e}".replace("e-0", "e-").replace("e+0", "e")
+
+
+def thrust_basis(result: CompareResult, short: bool = False) -> str:
+    """What the thrust columns are measured against: one sentence (``short``: for the table page).
+
+    The basis is the captured static wrench that holds the home pose at rest (``RunSettings.rest_wrench``).
+    """
+    rest = result.settings.rest_wrench
+    if not rest:
+        return ("The delivered wrench (the static wrench at rest was not captured)." if short else
+                "the delivered wrench u_p_applied (the static wrench at rest was not captured)")
+    force = math.hypot(rest[0], rest[1])
+    if force < LEVEL_REST_N:
+        if short:
+            return (f"Against a level hang (holding the home pose at rest takes |F| = {_sci(force)} N): "
+                    "the wrench the swing-up itself costs.")
+        return (f"the delivered wrench u_p_applied, against a level hang (holding the home pose at rest takes "
+                f"|F|\u00a0=\u00a0{_sci(force)}\u00a0N): F_x, F_y, tau_z and the impulse are what the swing-up "
+                "itself costs")
+    return (f"The delivered wrench, of which {force:.3g} N holds the home pose at rest." if short else
+            f"the delivered wrench u_p_applied, of which a static {force:.3g} N holds the home pose at rest")
+
+
 # ----------------------------------------------------------------------------- the page
 def new_page(title: str, subtitle: str = "") -> Figure:
     fig = Figure(figsize=PAGE)

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from workbench.paper import PAPER_AMPLITUDE
-from workbench.report.format import MONO, chunks, fmt, fmt_q2, new_page, reason_text, status_colour
+from workbench.report.format import MONO, chunks, fmt, fmt_q2, new_page, reason_text, status_colour, thrust_basis
 
 if TYPE_CHECKING:
     from workbench.analysis.metrics import EpisodeMetrics
@@ -40,6 +40,8 @@ class Column:
     limit_ratio: bool = False
 
 
+THRUST_TABLE = "Platform thrust (delivered wrench)"
+
 #: the comparison tables: (title, columns); ``{optimum}`` in a header is the optimum reference's name
 TABLES: list[tuple[str, list[Column]]] = [
     ("Swing and limits", [
@@ -61,7 +63,7 @@ TABLES: list[tuple[str, list[Column]]] = [
         Column("yaw max\n[mrad]", lambda m: m.task1.yaw_max_mrad),
         Column("yaw RMS\n[mrad]", lambda m: m.task1.yaw_rms_mrad),
     ]),
-    ("Platform thrust (delivered wrench)", [
+    (THRUST_TABLE, [
         Column("F_x RMS\n[N]", lambda m: m.thrust.Fx_rms_N),
         Column("F_x peak\n[N]", lambda m: m.thrust.Fx_peak_N),
         Column("F_y RMS\n[N]", lambda m: m.thrust.Fy_rms_N),
@@ -111,10 +113,12 @@ def _best(rows: list[list[str]], col: int, groups: list[float], larger: bool) ->
 
 def draw_table(ax: Any, title: str, header: list[str], rows: list[list[str]], status_colours: list[str],
                widths: list[float], best: dict[int, set[int]] | None = None, status_col: int | None = None,
-               fontsize: float = 7.2, warn: dict[int, set[int]] | None = None, row_in: float = 0.24) -> None:
+               fontsize: float = 7.2, warn: dict[int, set[int]] | None = None, row_in: float = 0.24,
+               note: str = "") -> None:
     """A plain table in axes coordinates; text drawn row by row (the PDF keeps that order).
 
-    ``best``: cells drawn bold; ``warn``: cells drawn red; rows at most ``row_in`` inches high.
+    ``best``: cells drawn bold; ``warn``: cells drawn red; rows at most ``row_in`` inches high;
+    ``note``: one line on the title's line, right-aligned.
     """
     ax.set_axis_off()
     ax.set_xlim(0, 1)
@@ -124,6 +128,8 @@ def draw_table(ax: Any, title: str, header: list[str], rows: list[list[str]], st
     height_in = ax.get_position().height * ax.figure.get_figheight()
     unit = min(1.0 / (n + head_h + 1.2), row_in / height_in)
     ax.text(0.0, 1.0, title, fontsize=9.5, weight="bold", va="top")
+    if note:
+        ax.text(1.0, 1.0, note, fontsize=7.6, va="top", ha="right", color="0.25", style="italic")
     top = 1.0 - 1.2 * unit
     xs = np.concatenate([[0.0], np.cumsum(widths) / np.sum(widths)])
     ax.add_patch(Rectangle((0, top - head_h * unit), 1, head_h * unit, facecolor="#e6e6ee", edgecolor="none"))
@@ -172,6 +178,7 @@ def table_pages(result: CompareResult) -> list[Figure]:
     subtitle = ("One row per reference and initial angle; the numbers are those of metrics.json. "
                 "Bold: best of that initial angle (largest swing, smallest error or thrust). "
                 "Red: a Kinova torque or speed limit exceeded.")
+    notes_of = {THRUST_TABLE: thrust_basis(result, short=True)}
     pages: list[Figure] = []
     n = len(result.episodes)
     if n <= MAX_TABLE_ROWS:
@@ -183,7 +190,7 @@ def table_pages(result: CompareResult) -> list[Figure]:
         for title, header, rows, colours, widths, best, sc, warn in built:
             h = avail * (n + 3.5) / total
             ax = fig.add_axes((0.03, top - h, 0.94, h - 0.012))
-            draw_table(ax, title, header, rows, colours, widths, best, sc, warn=warn)
+            draw_table(ax, title, header, rows, colours, widths, best, sc, warn=warn, note=notes_of.get(title, ""))
             top -= h
         pages.append(fig)
     else:
@@ -194,7 +201,8 @@ def table_pages(result: CompareResult) -> list[Figure]:
                 ax = fig.add_axes((0.03, 0.2 if notes else 0.06, 0.94, 0.69 if notes else 0.83))
                 b = {j: {i - start for i in s if start <= i < start + 2 * MAX_TABLE_ROWS} for j, s in best.items()}
                 w = {j: {i - start for i in s if start <= i < start + 2 * MAX_TABLE_ROWS} for j, s in warn.items()}
-                draw_table(ax, title, header, rows[sl], colours[sl], widths, b, sc, warn=w)
+                draw_table(ax, title, header, rows[sl], colours[sl], widths, b, sc, warn=w,
+                           note=notes_of.get(title, ""))
                 pages.append(fig)
     if notes:
         lines = []

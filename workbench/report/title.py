@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from matplotlib.figure import Figure
 
 from workbench.paper import EPISODE_S, PAPER_AMPLITUDE
-from workbench.report.format import MONO, fmt, fmt_q2, new_page
+from workbench.report.format import MONO, fmt, fmt_q2, new_page, thrust_basis
 
 if TYPE_CHECKING:
     from workbench.compare.results import CompareResult, RunSettings
@@ -69,6 +69,7 @@ def title_page(result: CompareResult) -> Figure:
         ran.append(f"{'':<14} {('rate ' + fmt(r.rate_hz) + ' Hz') if r.rate_hz else 'every 1 kHz step'}"
                    + (f"; NOT LOADED: {r.error}" if r.error else ""))
     setup = ["PLANT, CONTROLLER, LIMITS", *_setup_lines(result.settings, base)]
+    setup += textwrap.wrap(f"thrust         {thrust_basis(result)}", 80, subsequent_indent=" " * 15)
     setup += [
         f"paper's target {PAPER_AMPLITUDE:g} rad in {EPISODE_S:g} s (time-to-reach column)",
         "",

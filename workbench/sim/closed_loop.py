@@ -9,6 +9,15 @@ the step's bookkeeping: the record row (:data:`workbench.sim.trace.RECORD`), the
 ``|q2|``, the task-1 maxima, the divergence check of the new state and MuJoCo's warning
 counters (``MjData.warning``: a bad ``qacc``, say, on which MuJoCo resets the state and goes
 on; that reset state is finite and slow, so only the counter tells).
+
+Speed (``benchmarks/step.py``): with the default shaper (:class:`ReferenceShaper`) its
+arithmetic runs compiled, writing the command into arrays the loop owns (the shaper's state
+moves in at the start of :meth:`ClosedLoop.advance` and back at its end); with the compiled
+controller (:class:`FastHierarchicalController`) the loop calls its kernel directly
+(:meth:`~FastHierarchicalController.kernel_call`: the same call :meth:`compute_ctrl` makes,
+into a buffer the loop owns, without an output object a step).  Both give what the plain
+Python path gives, bit for bit (``tests/test_fast.py``); any other shaper or controller takes
+that plain path.
 """
 
 from __future__ import annotations
@@ -21,12 +30,21 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from workbench.control.layout import JIT, O_E1, O_TAU, O_UP
+from workbench.control.compiled import FastHierarchicalController
+from workbench.control.layout import JIT, O_E1, O_LEN, O_TAU, O_UP
 from workbench.control.types import SingularJacobian, TaskReference
 from workbench.errors import WorkbenchError
 from workbench.plant.model import NV, Q2, Q5, Q7, Plant
 from workbench.references.protocol import ElbowSample
-from workbench.references.shaping import FastReferenceLimiter, ReferenceShaper, make_shaper
+from workbench.references.shaping import (
+    SAMPLE_LEN,
+    SHAPER_LEN,
+    FastReferenceLimiter,
+    ReferenceShaper,
+    compiled_shaper_step,
+    make_shaper,
+    pack_sample,
+)
 from workbench.scenario import Scenario
 from workbench.sim.trace import RECORD, RECORD_WIDTH
 
@@ -194,6 +212,13 @@ class ClosedLoop:
         self.limiter: ReferenceShaper | FastReferenceLimiter | None = None  # made by reset
         self.k = 0
         self.status, self.reason = "ok", ""
+        # the compiled paths' buffers: the shaper's state, the packed sample, the command (rows q, qd,
+        # qdd of a TaskReference whose arrays are views of them) and the controller's output
+        self._shaper_buf = np.zeros(SHAPER_LEN)
+        self._sample_buf = np.zeros(SAMPLE_LEN)
+        self._cmd_rows = np.zeros((3, 4))
+        self._cmd = TaskReference(self._cmd_rows[0], self._cmd_rows[1], self._cmd_rows[2])
+        self._out = np.empty(O_LEN)
 
     @property
     def controller(self) -> Any:
@@ -253,6 +278,13 @@ class ClosedLoop:
         mujoco.mj_step2(m, d)
         return out
 
+    def _compiled_shaper(self) -> Any:
+        """The compiled shaper's step with the limiter's state moved into its buffer, or ``None``."""
+        if type(self.limiter) is not ReferenceShaper:
+            return None
+        self.limiter.export_state(self._shaper_buf)
+        return compiled_shaper_step()
+
     def advance(self, steps: int, sample: ElbowSample | None = None, *,
                 resample: Callable[[int], ElbowSample] | None = None, hold: int = 1,
                 record: np.ndarray | None = None, progress: Callable[[int], None] | None = None) -> int:
@@ -271,7 +303,7 @@ class ClosedLoop:
             raise RuntimeError("call reset() before advance()")
         if self.status != "ok":
             return 0
-        d = self.data
+        m, d = self.model, self.data
         rec = _NO_RECORD if record is None else record
         lay, bk = self._lay, self._bk
         bk[_B_E1:_B_E1 + 3] = 0.0
@@ -279,32 +311,64 @@ class ClosedLoop:
         qpos, qvel = self._qpos, self._qvel
         qfrc_actuator, actuator_force, site_xmat, energy = d.qfrc_actuator, d.actuator_force, d.site_xmat, d.energy
         warnings, warnings0 = self._warnings, self._warnings0
+        shape = self._compiled_shaper()  # None: the limiter's own step
+        shaper_buf, smp, cmd_rows = self._shaper_buf, self._sample_buf, self._cmd_rows
+        packed: Any = None  # the sample now in smp
+        cmd = self._cmd
+        ctrl = self._controller
+        # the kernel directly: the compiled controller itself, and step() not replaced (a subclass's or a test's)
+        fast = type(ctrl) is FastHierarchicalController and getattr(step, "__func__", None) is ClosedLoop.step
+        if fast:
+            kernel, args, cond_limit = ctrl.kernel_call(d, cmd, self._out, self._ctrl)
+            settle, out_buf, ctl = ctrl.settle, self._out, self._ctrl
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         # the state may have been set from outside since the last step
         code = _DIVERGED if _diverged(qpos, qvel, DIVERGENCE_SPEED) else _FINE
         bk[_B_NEXT] = abs(float(qpos[Q2]))
         k0 = k = self.k
-        for k in range(k0, k0 + steps):
-            if code:
-                break
-            try:
-                if resample is not None and k % hold == 0:
-                    sample = resample(k)
-                cmd = limit_step(sample)
-                out = step(cmd)
-            except SingularJacobian as exc:
-                bk[_B_PEAK] = max(bk[_B_PEAK], bk[_B_NEXT])  # the step started from the current state
-                self._stop("singular", f"{exc}", k)
-                break
-            except EpisodeStop as stop:  # the step was not taken
-                self._stop(stop.status, stop.reason, k)
-                break
-            buf = out.as_buffer()  # the output in the compiled controller's buffer layout
-            code = record_step(rec, k, lay, bk, buf, float(out.cond), sample.q, cmd.q, site_xmat, energy,
-                               qfrc_actuator, actuator_force, qpos, qvel, warnings, warnings0)
-            if progress is not None and k % 1000 == 999:
-                progress(k + 1)
-        else:
-            k = k0 + steps  # all taken
+        try:
+            for k in range(k0, k0 + steps):
+                if code:
+                    break
+                try:
+                    if resample is not None and k % hold == 0:
+                        sample = resample(k)
+                    if shape is not None:
+                        if sample is not packed:
+                            pack_sample(sample, smp)
+                            packed = sample
+                        shape(shaper_buf, smp, cmd_rows)
+                    else:
+                        cmd = limit_step(sample)
+                    if fast:
+                        if shape is None:  # the limiter's own command object
+                            kernel, args, cond_limit = ctrl.kernel_call(d, cmd, out_buf, ctl)
+                        step1(m, d)
+                        status, cond, bound = kernel(*args)
+                        if status != 0 or not bound <= cond_limit:
+                            cond = settle(status, out_buf, ctl)
+                        step2(m, d)
+                        buf = out_buf
+                    else:
+                        out = step(cmd)
+                        buf = out.as_buffer()  # the output in the compiled controller's buffer layout
+                        cond = float(out.cond)
+                except SingularJacobian as exc:
+                    bk[_B_PEAK] = max(bk[_B_PEAK], bk[_B_NEXT])  # the step started from the current state
+                    self._stop("singular", f"{exc}", k)
+                    break
+                except EpisodeStop as stop:  # the step was not taken
+                    self._stop(stop.status, stop.reason, k)
+                    break
+                code = record_step(rec, k, lay, bk, buf, cond, sample.q, cmd.q, site_xmat, energy,
+                                   qfrc_actuator, actuator_force, qpos, qvel, warnings, warnings0)
+                if progress is not None and k % 1000 == 999:
+                    progress(k + 1)
+            else:
+                k = k0 + steps  # all taken
+        finally:
+            if shape is not None:
+                self.limiter.import_state(shaper_buf)
         self.k = k
         if code and self.status == "ok":
             self._stop("diverged", self._warning() if code == _WARNED else

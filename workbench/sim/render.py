@@ -9,7 +9,10 @@ work; :func:`candidate_backends` lists the ones to try, the user's ``MUJOCO_GL``
 A render job (JSON) names a trace (``.npz`` from :meth:`workbench.sim.trace.Trace.save`), the
 times of the still frames and where they go (``.npz``: ``times``, ``frames``, ``present``),
 and optionally an MP4.  The child exits with :data:`EXIT_NO_GL` and one line on stderr when
-no GL context can be made, so the caller can try the next backend.
+no GL context can be made, so the caller can try the next backend.  One child may take several
+jobs (``python -m workbench.sim.render JOB.json ...``: one interpreter, one GL context and one
+scene per frame size for all of them); a job that fails leaves its one-line reason in
+:func:`error_path` and the others go on.
 """
 
 from __future__ import annotations
@@ -81,15 +84,21 @@ def frame_indices(t: np.ndarray, times: Sequence[float], dt: float = 1e-3) -> li
     return out
 
 
-def start(job_path: Path, backend: str) -> subprocess.Popen:
-    """Start the render child for ``job_path`` with ``MUJOCO_GL=backend``."""
+def start(job_path: Path | Sequence[Path], backend: str) -> subprocess.Popen:
+    """Start the render child for ``job_path`` (or several jobs, in one child) with ``MUJOCO_GL=backend``."""
     env = dict(os.environ, MUJOCO_GL=backend)
     if backend == "osmesa":
         env.setdefault("PYOPENGL_PLATFORM", "osmesa")
     elif backend == "egl":
         env.setdefault("PYOPENGL_PLATFORM", "egl")
-    return subprocess.Popen([sys.executable, "-m", "workbench.sim.render", str(job_path)], env=env,
+    paths = [job_path] if isinstance(job_path, (str, Path)) else list(job_path)
+    return subprocess.Popen([sys.executable, "-m", "workbench.sim.render", *map(str, paths)], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def error_path(job_path: str | Path) -> Path:
+    """Where a child that ran several jobs leaves the one-line reason of one that failed."""
+    return Path(job_path).with_suffix(".error")
 
 
 def last_line(text: str | None) -> str:
@@ -180,20 +189,41 @@ class Scene:
         self.renderer.close()
 
 
-def _stills(job: RenderJob, t: np.ndarray, q: np.ndarray) -> None:
+class _Scenes:
+    """One :class:`Scene` per (model, size, camera), made on first use, closed together."""
+
+    def __init__(self) -> None:
+        self.scenes: dict[tuple, Scene] = {}
+
+    def get(self, model: str | None, width: int, height: int, camera: str) -> Scene:
+        key = (model, width, height, camera)
+        if key not in self.scenes:
+            self.scenes[key] = Scene(model, width, height, camera)
+        return self.scenes[key]
+
+    def close(self) -> None:
+        for scene in self.scenes.values():
+            scene.close()
+        self.scenes.clear()
+
+
+def _stills(job: RenderJob, t: np.ndarray, q: np.ndarray, scenes: _Scenes | None = None) -> None:
     from workbench.io import atomic_write_bytes
 
     idx = frame_indices(t, job.times)
     frames = np.zeros((len(idx), job.height, job.width, 3), np.uint8)
     present = np.array([i is not None for i in idx])
     if any(present):
-        scene = Scene(job.model, job.width, job.height, job.camera)
+        own = scenes is None
+        scenes = scenes or _Scenes()
         try:
+            scene = scenes.get(job.model, job.width, job.height, job.camera)
             for j, i in enumerate(idx):
                 if i is not None:
                     frames[j] = scene.frame(q[i])
         finally:
-            scene.close()
+            if own:
+                scenes.close()
     import io as _io
 
     buf = _io.BytesIO()
@@ -228,13 +258,16 @@ def _video(job: RenderJob, t: np.ndarray, q: np.ndarray) -> None:
 
 
 def child_main(argv: list[str]) -> int:
-    """Entry of ``python -m workbench.sim.render JOB.json``."""
-    if len(argv) != 1:
-        sys.stderr.write("usage: python -m workbench.sim.render JOB.json\n")
+    """Entry of ``python -m workbench.sim.render JOB.json [JOB.json ...]``.
+
+    One job: exit code 0, or 1 with its one-line reason on stderr.  Several: each in turn, a
+    failure's reason written to its :func:`error_path` (and the last one on stderr, exit code 1).
+    Either way :data:`EXIT_NO_GL` when no GL context can be made (nothing was rendered).
+    """
+    if not argv:
+        sys.stderr.write("usage: python -m workbench.sim.render JOB.json [JOB.json ...]\n")
         return 2
-    job = RenderJob.read(Path(argv[0]))
-    with np.load(job.trace) as z:
-        t, q = np.asarray(z["t"]), np.asarray(z["q"])
+    jobs = [RenderJob.read(Path(a)) for a in argv]
     try:
         import mujoco
 
@@ -245,13 +278,27 @@ def child_main(argv: list[str]) -> int:
         msg = " ".join(str(exc).split()) or type(exc).__name__
         sys.stderr.write(f"MUJOCO_GL={backend}: {type(exc).__name__}: {msg}\n")
         return EXIT_NO_GL
+    from workbench.sim.trace import Trace  # (imports mujoco: after the backend's probe above)
+
+    scenes = _Scenes()
+    failed = None
     try:
-        if job.frames_out:
-            _stills(job, t, q)
-        if job.video_out:
-            _video(job, t, q)
-    except Exception as exc:  # one line for the report
-        sys.stderr.write(f"{type(exc).__name__}: {' '.join(str(exc).split())}\n")
+        for path, job in zip(argv, jobs, strict=True):
+            try:
+                tr = Trace.load(job.trace)  # either layout (a compact trace's columns are encoded)
+                t, q = tr.t, tr.q
+                if job.frames_out:
+                    _stills(job, t, q, scenes)
+                if job.video_out:
+                    _video(job, t, q)
+            except Exception as exc:  # one line for the report
+                failed = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+                if len(jobs) > 1:
+                    error_path(path).write_text(failed + "\n")
+    finally:
+        scenes.close()
+    if failed is not None:
+        sys.stderr.write(failed + "\n")
         return 1
     return 0
 

@@ -5,11 +5,24 @@ one value per step) and meaning.  From it derive the validation of a trace, its 
 layout (:meth:`Trace.save`, :meth:`Trace.load`), the zero-length trace of a failed episode
 (:meth:`Trace.empty`), and the per-step record the closed loop writes (:data:`RECORD`,
 :meth:`Trace.from_record`).
+
+Two ``.npz`` layouts, both read by :meth:`Trace.load`:
+
+* ``full``: every column as a float64 array under its name (``np.load(path)["q"]`` reads it);
+* ``compact`` (:data:`COMPACT_FORMAT`; what ``workbench compare`` writes unless
+  ``--full-traces``): every column in float32 -- ``t`` in float64, exactly -- which is what
+  the report's plots and frames need (a relative 6e-8, far below what they show; the metrics are
+  computed from the float64 trace in memory before it is saved).  Stored losslessly for those
+  values, each column's bit patterns as second differences along time, byte planes apart
+  (:func:`encode_column`): smooth series then compress ~4x better than plain float32 (a 15 s
+  episode: ~0.8 MB instead of ~6 MB).  ``tau_applied`` and ``u_p_applied`` are stored as their
+  bitwise difference from ``tau`` and ``u_p`` (:data:`COMPACT_XOR`): zero unless a limit acted.
 """
 
 from __future__ import annotations
 
 import io
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -96,25 +109,49 @@ class Trace:
         arrays = {name: rec[:, RECORD[name]].copy() for name in COLUMNS if name in RECORD}
         return cls(t=np.arange(rec.shape[0]) * dt, euler=euler_rows(rec[:, RECORD["R"]], R_ref), **arrays, **kw)
 
-    def save(self, path: str | Path) -> None:
-        """Write the trace as ``.npz`` atomically."""
+    def save(self, path: str | Path, compact: bool = False) -> None:
+        """Write the trace as ``.npz`` atomically: float64 columns, or ``compact`` (see the module docstring)."""
         buf = io.BytesIO()
-        np.savez_compressed(buf, status=self.status, reason=self.reason, wall_s=self.wall_s, **self.arrays)
+        head = {"status": np.array(self.status), "reason": np.array(self.reason), "wall_s": np.array(self.wall_s)}
+        if not compact:
+            np.savez_compressed(buf, **head, **self.arrays)
+        else:
+            arrays = self.arrays
+            members = {"format": np.array(COMPACT_FORMAT), **head}
+            for name, a in arrays.items():
+                base = COMPACT_XOR.get(name)
+                members[name] = encode_column(a, _compact_dtype(name), None if base is None else arrays[base])
+            # one member at a time into the zip, as np.savez_compressed does
+            with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=_COMPACT_LEVEL) as zf:
+                for name, a in members.items():
+                    with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                        np.lib.format.write_array(fh, np.asanyarray(a), allow_pickle=False)
         atomic_write_bytes(Path(path), buf.getvalue())
 
     @classmethod
     def load(cls, path: str | Path) -> Trace:
-        """A trace from the ``.npz`` that :meth:`save` wrote (``meta`` is not stored)."""
+        """A trace from the ``.npz`` that :meth:`save` wrote, either layout (``meta`` is not stored).
+
+        A missing array, or one of the wrong shape or type, is refused with a :class:`TraceError`
+        naming the file and the array.
+        """
         with np.load(path, allow_pickle=False) as z:
             missing = [name for name in COLUMNS if name not in z]
             if missing:
                 raise TraceError(f"{path}: trace array {missing[0]!r} is missing"
                                  + (f" (and {', '.join(map(repr, missing[1:]))})" if missing[1:] else ""))
-            arrays = {name: np.asarray(z[name]) for name in COLUMNS}
+            stored = {name: np.asarray(z[name]) for name in COLUMNS}
+            layout = str(z["format"]) if "format" in z else "full"
             status = str(z["status"]) if "status" in z else "ok"
             reason = str(z["reason"]) if "reason" in z else ""
             wall_s = float(z["wall_s"]) if "wall_s" in z else 0.0
         try:
+            if layout == COMPACT_FORMAT:
+                arrays = _decode_columns(stored)
+            elif layout == "full":
+                arrays = stored
+            else:
+                raise TraceError(f"unknown trace format {layout!r} (this version reads {COMPACT_FORMAT!r} and full)")
             return cls(status=status, reason=reason, wall_s=wall_s, **arrays)
         except TraceError as exc:
             raise TraceError(f"{path}: {exc}") from None
@@ -127,6 +164,93 @@ class Trace:
 
 #: the column table: each array of a :class:`Trace` and its width (``None``: one value per step)
 COLUMNS: dict[str, int | None] = {f.name: f.metadata["width"] for f in fields(Trace) if "width" in f.metadata}
+
+# ---- the compact layout
+#: the ``format`` member of a compact trace (a full one has none)
+COMPACT_FORMAT = "workbench-trace-compact-1"
+#: columns stored as their bitwise difference (xor of the float32 bit patterns) from another column
+COMPACT_XOR = {"tau_applied": "tau", "u_p_applied": "u_p"}
+#: columns kept in float64 in the compact layout (``t``: exact times, so instants are found exactly)
+COMPACT_FLOAT64 = ("t",)
+_COMPACT_LEVEL = 6  # zlib's default level (level 1: 9 % larger, in half the ~0.1 s)
+_UINT = {4: np.uint32, 8: np.uint64}
+_FLOAT = {4: np.float32, 8: np.float64}
+
+
+def _compact_dtype(name: str) -> type:
+    return np.float64 if name in COMPACT_FLOAT64 else np.float32
+
+
+def _bits(a: np.ndarray, dtype: type) -> np.ndarray:
+    """The bit patterns of ``a`` in ``dtype`` (float32 or float64), one row per column: (width, steps)."""
+    a = np.asarray(a, dtype=float)
+    with np.errstate(over="ignore"):  # beyond float32's range (a diverged state): inf, as the cast gives
+        x = a.astype(dtype)
+    x = x.reshape(x.shape[0], -1).T  # (width, steps)
+    return np.ascontiguousarray(x).view(_UINT[np.dtype(dtype).itemsize])
+
+
+def encode_column(a: np.ndarray, dtype: type = np.float32, base: np.ndarray | None = None) -> np.ndarray:
+    """One column of the compact layout: a ``uint8`` array of shape (itemsize, width x steps).
+
+    The bit patterns of ``a`` in ``dtype`` (xor those of ``base``, where given) as second
+    differences along time (modulo 2^bits, so exactly invertible), each column's series after
+    the other's, split into byte planes (all first bytes, then all second bytes, ...): the
+    slowly varying high bytes of a smooth signal then compress to almost nothing.
+    :func:`decode_column` inverts it.
+    """
+    u = _bits(a, dtype)
+    if base is not None:
+        u = u ^ _bits(base, dtype)
+    d = u.astype(np.int64) if u.dtype.itemsize == 4 else u.view(np.int64)
+    d = np.diff(np.diff(d, axis=1, prepend=0), axis=1, prepend=0)  # wraps modulo 2^64: exact
+    size = u.dtype.itemsize
+    planes = d.astype(u.dtype).reshape(-1).view(np.uint8).reshape(-1, size)
+    return np.ascontiguousarray(planes.T)
+
+
+def decode_column(planes: np.ndarray, width: int | None, base_bits: np.ndarray | None = None,
+                  *, bits: bool = False) -> np.ndarray:
+    """The float64 array of shape (steps,) or (steps, width) that :func:`encode_column` encoded.
+
+    ``base_bits``: the bit patterns (``bits=True`` output) of the column it was xor-ed with.
+    ``bits=True`` returns the bit patterns, (width, steps), instead.
+    """
+    size = planes.shape[0]
+    w = 1 if width is None else width
+    flat = np.ascontiguousarray(planes.T).view(_UINT[size]).reshape(w, -1).astype(np.uint64)
+    u = np.cumsum(np.cumsum(flat, axis=1, dtype=np.uint64), axis=1, dtype=np.uint64).astype(_UINT[size])
+    if base_bits is not None:
+        u = u ^ base_bits
+    if bits:
+        return u
+    x = u.view(_FLOAT[size]).T.astype(np.float64)
+    return x[:, 0].copy() if width is None else np.ascontiguousarray(x)
+
+
+def _decode_columns(stored: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The float64 columns of a compact trace's members; a member of the wrong type or shape is refused."""
+    bits: dict[str, np.ndarray] = {}
+    n = None
+    for name, width in COLUMNS.items():
+        p = stored[name]
+        size = np.dtype(_compact_dtype(name)).itemsize
+        w = 1 if width is None else width
+        if p.dtype != np.uint8 or p.ndim != 2 or p.shape[0] != size or (n is not None and p.shape[1] != n * w) \
+                or p.shape[1] % w:
+            want = f"({size}, {'n' if n is None else n * w})"
+            raise TraceError(f"trace array {name!r} has shape {p.shape} and type {p.dtype}, expected uint8 {want} "
+                             f"(the compact layout of {'one value' if width is None else f'{width} values'} per step"
+                             f"{'' if n is None else f', {n} steps'})")
+        if n is None:
+            n = p.shape[1] // w
+        base = COMPACT_XOR.get(name)
+        bits[name] = decode_column(p, width, bits[base] if base is not None else None, bits=True)
+    out = {}
+    for name, width in COLUMNS.items():
+        x = bits[name].view(_FLOAT[bits[name].dtype.itemsize]).T.astype(np.float64)
+        out[name] = x[:, 0].copy() if width is None else np.ascontiguousarray(x)
+    return out
 
 
 def _record_layout() -> dict[str, int | slice]:
@@ -164,4 +288,5 @@ def euler_rows(R: np.ndarray, R_ref: np.ndarray | None = None) -> np.ndarray:
     return np.stack([phi, theta, psi], axis=1)
 
 
-__all__ = ["Trace", "TraceError", "COLUMNS", "RECORD", "RECORD_WIDTH", "column", "euler_rows"]
+__all__ = ["Trace", "TraceError", "COLUMNS", "RECORD", "RECORD_WIDTH", "COMPACT_FORMAT", "column", "euler_rows",
+           "encode_column", "decode_column"]

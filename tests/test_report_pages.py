@@ -1,0 +1,191 @@
+"""The report's pages drawn from typed results built here (no simulation): the elbow references in
+phase with the swing, and what the thrust columns are measured against."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.analysis.metrics import EpisodeMetrics
+from workbench.compare import CompareConfig, EpisodeOutcome, ReferenceInfo
+from workbench.compare.results import CompareResult, RenderSummary, RunSettings
+from workbench.report import build_pages, page_plan
+from workbench.report.format import colours, thrust_basis
+from workbench.report.phase import PHASE_TITLE, first_swing, phase_pages, swing_constants, swing_phase
+from workbench.report.tables import THRUST_TABLE, table_pages
+from workbench.report.title import title_page
+from workbench.scenario import Scenario
+from workbench.sim.trace import COLUMNS, Trace
+
+DT = 0.001
+OMEGA = 2.5  # the synthetic swing's frequency [rad/s]
+PROVENANCE = {"project_version": "0", "git_commit": "0" * 40, "date_utc": "today", "command": "test",
+              "machine": {"host": "h", "platform": "p", "cpu": "c", "cpus": 1}, "packages": {}}
+
+
+def swinging_trace(duration: float, amplitude: float, lead: float) -> Trace:
+    """q2 = amplitude cos(OMEGA t) and both elbows a sinusoid ``lead`` rad ahead of the swing's velocity."""
+    t = np.arange(round(duration / DT)) * DT
+    arrays = {name: np.zeros((len(t),) if w is None else (len(t), w)) for name, w in COLUMNS.items()}
+    arrays["t"] = t
+    arrays["q"][:, 1] = amplitude * np.cos(OMEGA * t)
+    arrays["qdot"][:, 1] = -amplitude * OMEGA * np.sin(OMEGA * t)
+    arrays["ref"][:] = 0.7 * np.sin(OMEGA * t + lead)[:, None]
+    arrays["ref_raw"][:] = arrays["ref"]
+    return Trace(**arrays)
+
+
+def outcome(tmp: Path, ref: ReferenceInfo, sc: Scenario, index: int, trace: Trace | None,
+            status: str = "ok") -> EpisodeOutcome:
+    stem = f"{ref.name}_{index}"
+    metrics = EpisodeMetrics.failed(ref.name, sc, status, "" if status == "ok" else "it broke")
+    path = None
+    if trace is not None:
+        path = tmp / f"{stem}.npz"
+        trace.save(path)
+        metrics = replace(metrics, peak_q2_rad=float(np.max(np.abs(trace.q[:, 1]))))
+    return EpisodeOutcome(ref, sc, index, stem, metrics, trace_path=path)
+
+
+def make_result(tmp: Path, refs: list[ReferenceInfo], traces: dict[tuple[str, int], Trace | None],
+                q2_0: tuple[float, ...] = (0.1, 0.0), duration: float = 6.0,
+                analysis: dict | None = None, status: dict[tuple[str, int], str] | None = None) -> CompareResult:
+    config = CompareConfig(references=tuple(r.name for r in refs), q2_0=q2_0, base=Scenario(duration_s=duration),
+                           jobs=1, render=False, progress=False, analysis=analysis is not None)
+    episodes = [outcome(tmp, r, sc, i, traces.get((r.name, i)), (status or {}).get((r.name, i), "ok"))
+                for r in refs for i, sc in enumerate(config.scenarios())]
+    return CompareResult(config=config, references=refs, episodes=episodes, analysis=analysis,
+                         render=RenderSummary(requested=False), provenance=PROVENANCE,
+                         settings=RunSettings(model_path="models/sam.xml", rest_wrench=(0.0, 7e-8, 0.0)), wall_s=0.0)
+
+
+def page_texts(fig) -> list[str]:
+    out = [t.get_text() for t in fig.texts]
+    for ax in fig.axes:
+        out += [t.get_text() for t in ax.texts] + [ax.get_title(loc="left")]
+    return out
+
+
+# ----------------------------------------------------------------------------- the phase
+def test_the_phase_counts_swings_from_the_positive_extreme() -> None:
+    t = np.arange(0, 10, DT)
+    q2_eq, a = 0.02, 0.3
+    psi = swing_phase(q2_eq + a * np.cos(OMEGA * t), -a * OMEGA * np.sin(OMEGA * t), q2_eq, OMEGA)
+    assert np.allclose(psi, OMEGA * t, atol=1e-9)  # 2 pi a swing, 0 at the positive extreme
+    # with the wrong frequency the extremes and zero crossings still sit at multiples of pi / 2
+    quarter = np.round(np.arange(1, 12) * (math.pi / 2) / OMEGA / DT).astype(int)
+    wrong = swing_phase(q2_eq + a * np.cos(OMEGA * t), -a * OMEGA * np.sin(OMEGA * t), q2_eq, 1.7 * OMEGA)
+    assert np.allclose(wrong[quarter], np.arange(1, 12) * math.pi / 2, atol=2e-3)
+    assert np.all(np.diff(wrong) > 0)
+    # at rest there is no phase
+    assert np.isnan(swing_phase(np.full(5, q2_eq), np.zeros(5), q2_eq, OMEGA)).all()
+
+
+def test_the_swing_constants_come_from_the_analysis_else_a_first_swing(tmp_path) -> None:
+    t = np.arange(0, 8, DT)
+    eq, omega = first_swing(t, 0.05 + 0.2 * np.cos(OMEGA * t))
+    assert eq == pytest.approx(0.05, abs=1e-3) and omega == pytest.approx(OMEGA, rel=1e-3)
+    assert first_swing(t, np.full(len(t), 0.05)) is None
+    opt = ReferenceInfo("best", "best", is_optimum=True)
+    traces = {("best", 0): swinging_trace(6.0, 0.2, 0.0)}
+    result = make_result(tmp_path, [opt], traces, q2_0=(0.1,))
+    eq, omega, where = swing_constants(result)
+    assert omega == pytest.approx(OMEGA, rel=1e-3) and "first swing of best" in where
+    analysis = {"q2_eq_rad": -4e-4, "swing_mode": {"frequency_hz": 0.4}}
+    result.analysis = analysis
+    assert swing_constants(result) == (-4e-4, 2 * math.pi * 0.4, "the linearised swing mode")
+
+
+# ----------------------------------------------------------------------------- the page
+def test_the_phase_page_follows_the_figure_set_and_draws_each_reference_beside_the_optimum(tmp_path) -> None:
+    opt, other = ReferenceInfo("planner", "planner", is_optimum=True), ReferenceInfo("law", "law")
+    traces = {(r, i): swinging_trace(6.0, 0.3, lead) for r, lead in (("planner", 0.3), ("law", -0.2))
+              for i in range(2)}
+    result = make_result(tmp_path, [other, opt], traces,
+                         analysis={"q2_eq_rad": 0.0, "swing_mode": {"frequency_hz": OMEGA / (2 * math.pi)}})
+    plan = page_plan(result)
+    assert plan.count(PHASE_TITLE) == 1
+    assert plan[plan.index(PHASE_TITLE) - 1] == "Commanded q5_ref, q7_ref"
+    assert len(build_pages(replace(result, analysis=None))) == len(plan)  # (a partial analysis here)
+    (page,) = phase_pages(result)
+    c = colours(result)
+    panels = [ax for ax in page.axes if {ln.get_color() for ln in ax.lines} >= {c["law"], c["planner"]}]
+    assert len(panels) == 2  # one per initial angle: the law's references and the planner's, on one axis
+    # the abscissa is the swing's phase in swings: t / period for q2 = a cos(omega t)
+    law = next(ln for ln in panels[0].lines if ln.get_color() == c["law"])
+    x, y = np.asarray(law.get_xdata()), np.asarray(law.get_ydata())
+    t = x * 2 * math.pi / OMEGA
+    assert np.allclose(y, 0.7 * np.sin(OMEGA * t - 0.2), atol=1e-6)
+    assert x[-1] == pytest.approx(6.0 * OMEGA / (2 * math.pi), abs=1e-2)
+    assert any("law" in s and "planner" in s for s in page_texts(page))
+
+
+def test_the_phase_page_without_an_optimum_says_so(tmp_path) -> None:
+    a, b = ReferenceInfo("hold", "hold"), ReferenceInfo("law", "law")
+    traces = {("hold", 0): swinging_trace(5.0, 0.1, 0.0), ("law", 0): swinging_trace(5.0, 0.2, 0.1)}
+    result = make_result(tmp_path, [a, b], traces, q2_0=(0.1,), duration=5.0)
+    assert page_plan(result).count(PHASE_TITLE) == 1
+    (page,) = phase_pages(result)
+    assert any("declares itself the optimum" in s and "alone" in s for s in page_texts(page))
+
+
+def test_the_phase_page_survives_failed_episodes(tmp_path) -> None:
+    """No trace, a trace cut short, the optimum failed on one angle: each panel says which."""
+    opt, cut, gone = (ReferenceInfo("planner", "planner", is_optimum=True), ReferenceInfo("cut", "cut"),
+                      ReferenceInfo("gone", "gone"))
+    traces = {("planner", 0): swinging_trace(6.0, 0.3, 0.3), ("cut", 0): swinging_trace(6.0, 0.3, 0.0).truncated(200),
+              ("cut", 1): swinging_trace(6.0, 0.3, 0.0)}
+    status = {("planner", 1): "failed", ("cut", 0): "failed", ("gone", 0): "crashed", ("gone", 1): "crashed"}
+    result = make_result(tmp_path, [opt, cut, gone], traces, status=status)
+    plan = page_plan(result)
+    pages = build_pages(result)
+    assert len(pages) == len(plan)
+    text = " | ".join(page_texts(pages[plan.index(PHASE_TITLE)]))
+    assert "cut: failed" in text and "planner: failed, no trace" in text and "no trace: crashed" in text
+
+
+def test_the_phase_page_with_only_the_optimum_or_many_references(tmp_path) -> None:
+    opt = ReferenceInfo("planner", "planner", is_optimum=True)
+    alone = make_result(tmp_path, [opt], {("planner", 0): swinging_trace(6.0, 0.3, 0.3)}, q2_0=(0.1,))
+    assert len(phase_pages(alone)) == page_plan(alone).count(PHASE_TITLE) == 1
+    many = [ReferenceInfo(f"r{k}", f"r{k}") for k in range(4)] + [opt]
+    crowd = make_result(tmp_path, many, {}, q2_0=(0.1, 0.0, -0.05, 0.2, 0.3))
+    assert len(phase_pages(crowd)) == page_plan(crowd).count(PHASE_TITLE) == 4  # 2 x 2 rows, 2 + 3 angles
+
+
+# ----------------------------------------------------------------------------- the thrust
+def test_the_report_says_what_the_thrust_is_measured_against(tmp_path) -> None:
+    result = make_result(tmp_path, [ReferenceInfo("hold", "hold")], {("hold", 0): swinging_trace(1.0, 0.1, 0.0)},
+                         q2_0=(0.1,), duration=1.0)
+    (table,) = table_pages(result)
+    texts = page_texts(table)
+    assert THRUST_TABLE in texts and thrust_basis(result, short=True) in texts
+    assert "level hang" in thrust_basis(result, short=True) and "swing-up itself" in thrust_basis(result, short=True)
+    title = " ".join(page_texts(title_page(result))).replace("\u00a0", " ")
+    assert "u_p_applied" in title and "level hang" in title
+    leaning = replace(result, settings=RunSettings(model_path="my.xml", rest_wrench=(0.0, 1.7, 0.0)))
+    assert "level" not in thrust_basis(leaning) and "1.7 N" in thrust_basis(leaning, short=True)
+    unknown = replace(result, settings=RunSettings(model_path="my.xml"))
+    assert "not captured" in thrust_basis(unknown)
+
+
+def test_the_captured_rest_wrench_is_the_static_balance_of_the_home_pose() -> None:
+    """J_u^T u_rest = (g1, 0, g3) at home (paper eq. 1); the shipped plant hangs level, a heavier
+    arm moved off the swing plane would not."""
+    import numpy as np
+
+    from workbench.compare.settings import capture_settings
+    from workbench.plant.model import Plant
+    from workbench.scenario import Scenario
+
+    rest = capture_settings(Scenario()).rest_wrench
+    plant = Plant.load()
+    d = plant.set_state(plant.home_q, np.zeros(10))
+    g = plant.gravity(plant.home_q)
+    tau = plant.J_u(d).T @ np.array(rest)
+    assert np.allclose(tau, [g[0], 0.0, g[2]], atol=1e-12)
+    assert np.hypot(rest[0], rest[1]) < 1e-3

@@ -1,0 +1,73 @@
+"""``workbench lab list|start|check``: the teaching labs (``labs/``, :mod:`workbench.labs`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from workbench.cli.common import finite_float, path_arg
+
+
+def _lab_number(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a lab number (see `workbench lab list`)") from None
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("lab", help="teaching labs: list them, start one in a folder, check a student's notebook",
+                       description="Four teaching labs, each a Jupyter notebook (generated from the plain-text "
+                       "source under labs/) with exercises a student fills in: 1 the plant, 2 the hierarchy, "
+                       "3 your own swing-up reference, 4 learning against optimisation.")
+    actions = p.add_subparsers(dest="lab_command", metavar="ACTION", parser_class=type(p))
+    actions.required = True
+    actions.add_parser("list", help="the labs, one line each", description="The labs, one line each.")
+    s = actions.add_parser("start", help="copy lab N's notebook and starter files into DIR",
+                           description="Write lab N's notebook (.ipynb generated from labs/N_*/starter.py) and its "
+                           "starter files into DIR (made if missing). Refuses, writing nothing, when any of them "
+                           "exists there: a student's work is never overwritten.")
+    s.add_argument("number", type=_lab_number, metavar="N", help="the lab (workbench lab list)")
+    s.add_argument("folder", type=path_arg("folder"), metavar="DIR", help="the student's folder")
+    s.add_argument("--solution", action="store_true",
+                   help="teachers: the solved notebook and files instead of the starter")
+    c = actions.add_parser("check", help="run DIR's notebook of lab N headless and check each exercise",
+                           description="Run the lab's notebook in DIR headless (a fresh kernel, DIR the working "
+                           "folder; the notebook file is not changed) and report per exercise what passes and what "
+                           "does not, with the measured value and the bar. Exit code 0 when all pass, 1 otherwise "
+                           "(or when a cell raises: its number and error on one line), 2 on bad input.")
+    c.add_argument("number", type=_lab_number, metavar="N", help="the lab (workbench lab list)")
+    c.add_argument("folder", type=path_arg("folder"), metavar="DIR", help="the folder `lab start` wrote")
+    c.add_argument("--quick", action="store_true",
+                   help="run with QUICK = True (short horizons, few training steps; what the tests run)")
+    c.add_argument("--timeout", type=finite_float(1, 3600, "s"), metavar="S",
+                   help="time limit of one cell [s] (default: the lab's, 300 s)")
+    c.add_argument("--json", type=path_arg("file path"), metavar="FILE", help="also write the results as JSON here")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from workbench.labs import registry
+
+    if args.lab_command == "list":
+        for lab in registry.LABS.values():
+            print(lab.line())
+        return 0
+    lab = registry.get(args.number)
+    if args.lab_command == "start":
+        from workbench.labs.notebook import start
+
+        written = start(lab, args.folder, solution=args.solution)
+        what = "solution" if args.solution else "starter"
+        print(f"lab {lab.number} ({lab.title}, {what}) in {args.folder}: {', '.join(p.name for p in written)}")
+        print(f"open it with `jupyter lab {written[0]}`; check it with `workbench lab check {lab.number} "
+              f"{args.folder}`")
+        return 0
+    from workbench.io import atomic_write_json, check_output_file
+    from workbench.labs.checker import check
+
+    check_output_file(args.json, "--json")
+    report = check(lab, args.folder, quick=args.quick, timeout_s=args.timeout)
+    print("\n".join(report.lines()))
+    if args.json:
+        atomic_write_json(args.json, report.to_dict())
+    return report.exit_code

@@ -1,0 +1,161 @@
+"""The lab's types: a lab, its exercises, what a check finds, and what a check reads.
+
+Importable without the simulator: ``workbench lab list`` and ``--help`` read these only.  A
+check is a function of the student's answers (the notebook's variables, collected after it ran)
+and the workbench's own measurement, computed in the checker's process.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from workbench.paths import PROJECT_ROOT
+
+#: where the labs' sources live (``labs/N_slug/starter.py`` ...)
+LABS_DIR = PROJECT_ROOT / "labs"
+#: what a check can find: passed, failed (with the measured value and the bar), not yet answered
+STATUSES = ("pass", "fail", "open")
+
+
+class Open(Exception):  # noqa: N818 - a state of an answer, not an error
+    """Raised by a check: the answer is not given yet (the exercise is open)."""
+
+
+class Wrong(Exception):  # noqa: N818
+    """Raised by a check: the answer is there but unusable (wrong type, out of range); the message says why."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What the check of one exercise found: ``status`` and one line saying the measured value and the bar."""
+
+    status: str
+    text: str
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
+
+    @classmethod
+    def judge(cls, ok: bool, text: str) -> Outcome:
+        return cls("pass" if ok else "fail", text)
+
+
+@dataclass
+class Context:
+    """What a check reads: the notebook's answers, the lab's folder, quick mode, and a shared memo.
+
+    ``memo(key, fn)`` computes the workbench's own measurement once per check run (several
+    exercises compare against the same simulation).
+    """
+
+    answers: dict[str, Any]
+    folder: Path
+    quick: bool = False
+    cache: dict[Any, Any] = field(default_factory=dict)
+
+    def memo(self, key: Any, fn: Callable[[], Any]) -> Any:
+        if key not in self.cache:
+            self.cache[key] = fn()
+        return self.cache[key]
+
+    def value(self, name: str) -> Any:
+        """The answer ``name``; :class:`Open` if it is missing or still ``None``."""
+        value = self.answers.get(name)
+        if value is None:
+            raise Open(f"{name} is not set yet")
+        if isinstance(value, dict) and "__unserialisable__" in value:
+            raise Wrong(f"{name} = {value['__unserialisable__']}: expected plain numbers, text, lists or dicts")
+        return value
+
+    def number(self, name: str) -> float:
+        """The answer ``name`` as a finite float (:class:`Wrong` otherwise)."""
+        value = self.value(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise Wrong(f"{name} = {value!r}: expected a finite number")
+        return float(value)
+
+    def choice(self, name: str, allowed: tuple[str, ...]) -> str:
+        value = self.value(name)
+        if not isinstance(value, str) or value.strip().lower() not in allowed:
+            raise Wrong(f"{name} = {value!r}: expected one of {', '.join(repr(a) for a in allowed)}")
+        return value.strip().lower()
+
+    def need(self, *names: str) -> None:
+        """:class:`Open` naming every answer of ``names`` that is not set yet."""
+        missing = [n for n in names if self.answers.get(n) is None]
+        if missing:
+            raise Open(f"{', '.join(missing)} {'is' if len(missing) == 1 else 'are'} not set yet")
+
+
+@dataclass(frozen=True)
+class Exercise:
+    """One checked exercise: its number (``"1.3"``), a title, the notebook variables it reads, its check."""
+
+    id: str
+    title: str
+    answers: tuple[str, ...]
+    check: Callable[[Context], Outcome]
+
+
+@dataclass(frozen=True)
+class Lab:
+    """One lab: its notebook (from ``starter.py``), the files a student starts with, the solution, the checks.
+
+    ``settings``: notebook variables the checks read besides the answers (the parameters a
+    student may change, e.g. the sweep); ``timeout_s``: the default limit of one cell in a check.
+    """
+
+    number: int
+    slug: str
+    title: str
+    summary: str
+    exercises: tuple[Exercise, ...]
+    settings: tuple[str, ...] = ("QUICK",)
+    timeout_s: float = 300.0
+
+    @property
+    def folder(self) -> Path:
+        return LABS_DIR / self.slug
+
+    @property
+    def starter(self) -> Path:
+        """The notebook's source, as a student gets it (jupytext py:percent)."""
+        return self.folder / "starter.py"
+
+    @property
+    def solution(self) -> Path:
+        """The solved notebook's source (kept apart from what a student gets)."""
+        return self.folder / "solution.py"
+
+    @property
+    def starter_files(self) -> Path:
+        """Files copied beside the notebook (a template to fill in); may not exist."""
+        return self.folder / "starter_files"
+
+    @property
+    def solution_files(self) -> Path:
+        """The solved versions of :attr:`starter_files`; may not exist."""
+        return self.folder / "solution_files"
+
+    @property
+    def notebook_name(self) -> str:
+        """The notebook's file name in a student's folder."""
+        return f"lab{self.slug}.ipynb"
+
+    def answer_names(self) -> list[str]:
+        """Every notebook variable the checks read, each once, in order."""
+        names: list[str] = []
+        for n in (*self.settings, *(a for ex in self.exercises for a in ex.answers)):
+            if n not in names:
+                names.append(n)
+        return names
+
+    def line(self) -> str:
+        """One line of ``workbench lab list``."""
+        n = len(self.exercises)
+        return f"{self.number}  {self.title}: {self.summary} ({n} checked exercise{'s' if n != 1 else ''})"
