@@ -224,3 +224,21 @@ def test_a_dead_kernel_or_a_cell_past_its_limit_is_reported_not_waited_for(tmp_p
     assert report.execution.problem is not None and says in report.execution.problem.line()
     assert "cell 2 (exercise 2.1)" in report.execution.problem.line()
     assert report.exit_code == 1 and all(o.status == "open" for _, o in report.results)
+
+
+def test_the_kernel_runs_this_workbench_in_the_students_folder(tmp_path) -> None:
+    """Not another checkout an editable install may point at: the one the checker imports."""
+    import os
+
+    import workbench
+    from workbench.paths import PROJECT_ROOT
+
+    lab = LABS[2]
+    _tiny_notebook(tmp_path, lab, "import os, workbench\nratio_projection = [workbench.__file__, os.getcwd()]")
+    nb = json.loads((tmp_path / lab.notebook_name).read_text())
+    nb["cells"] = nb["cells"][:2]  # the answer is the cell's
+    (tmp_path / lab.notebook_name).write_text(json.dumps(nb))
+    report = check(lab, tmp_path, quick=True)
+    where, cwd = report.execution.answers["ratio_projection"]
+    assert where == workbench.__file__ and where.startswith(str(PROJECT_ROOT))
+    assert os.path.samefile(cwd, tmp_path)

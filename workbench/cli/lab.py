@@ -46,7 +46,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from workbench.errors import UsageError
     from workbench.labs import registry
+
+    if args.lab_command in ("start", "check"):
+        import importlib.util
+
+        missing = [m for m in ("jupytext", "nbformat", "nbclient", "ipykernel") if importlib.util.find_spec(m) is None]
+        if missing:
+            raise UsageError(f"workbench lab {args.lab_command} needs {', '.join(missing)}: "
+                             "pip install -e '.[labs]' (the labs extra)")
 
     if args.lab_command == "list":
         for lab in registry.LABS.values():

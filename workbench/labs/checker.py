@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import tempfile
 import time
@@ -25,6 +26,7 @@ from typing import Any
 from workbench.errors import UsageError
 from workbench.labs.notebook import PARAMETERS_TAG, cell_label, tags
 from workbench.labs.types import Context, Exercise, Lab, Open, Outcome, Wrong
+from workbench.paths import PROJECT_ROOT
 
 ANSWERS_TAG = "workbench-lab-answers"
 INJECTED_TAG = "injected-parameters"
@@ -181,7 +183,7 @@ def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -
         tmp = Path(tmp_s)
         answers_path = tmp / "answers.json"
         run = prepare(nb, lab, quick, answers_path)
-        current = {"index": 0}
+        current = {"index": -1}  # the cell running (-1: none yet)
 
         def on_start(cell: Any, cell_index: int) -> None:
             current["index"] = cell_index
@@ -193,9 +195,12 @@ def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -
                                 resources={"metadata": {"path": str(path.parent.resolve())}}, on_cell_start=on_start)
         problem: CellProblem | None = None
         t0 = time.perf_counter()
+        # the kernel imports this very workbench (not another checkout an editable install may point at)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+            p for p in (str(PROJECT_ROOT), os.environ.get("PYTHONPATH", "")) if p)}
         with (tmp / "kernel.log").open("w") as log:
             try:
-                client.execute(stderr=log, stdout=log)
+                client.execute(stderr=log, stdout=log, env=env)
             except DeadKernelError:
                 cell = run.cells[current["index"]]
                 problem = CellProblem(cell.metadata.get(INDEX_KEY, 0), cell_label(cell), "killed the kernel (it "
@@ -204,6 +209,12 @@ def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -
                 cell = run.cells[current["index"]]
                 problem = CellProblem(cell.metadata.get(INDEX_KEY, 0), cell_label(cell),
                                       f"ran past the {limit:g} s limit of a cell (--timeout); the run stopped there")
+            except Exception as exc:  # no kernel at all (it would not start, or not answer): nothing ran
+                if current["index"] >= 0:
+                    raise
+                raise UsageError(f"cannot start a Python kernel for the notebook ({type(exc).__name__}: "
+                                 f"{' '.join(str(exc).split())[:200]}); is ipykernel installed? "
+                                 "pip install -e '.[labs]'") from None
         wall = time.perf_counter() - t0
         problem = problem or _first_error(run)
         collected = answers_path.is_file()
