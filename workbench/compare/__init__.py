@@ -10,8 +10,7 @@ The names below are loaded on first use (PEP 562): the CLI's parser reads the de
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from workbench.lazy import lazy_exports
 
 _FROM = {
     "workbench.compare.config": ("DEFAULT_REFERENCES", "CompareConfig", "default_jobs"),
@@ -22,21 +21,4 @@ _FROM = {
     "workbench.compare.runner": ("add_optimality_gaps", "compare", "run"),
     "workbench.compare.scheduler": ("EpisodeInterrupted",),
 }
-_MODULE_OF = {name: module for module, names in _FROM.items() for name in names}
-
-__all__ = ["DEFAULT_REFERENCES", "CompareConfig", "default_jobs", "metrics_csv", "sanitise", "resolve_references",
-           "CompareResult", "EpisodeOutcome", "GainSettings", "ReferenceInfo", "RenderSummary", "RunSettings",
-           "TrainingCurve", "add_optimality_gaps", "compare", "run", "EpisodeInterrupted"]
-
-
-def __getattr__(name: str) -> Any:
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, __all__ = lazy_exports(__name__, _FROM)

@@ -7,8 +7,7 @@ does not import scipy with :mod:`workbench.plant.equilibrium`.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from workbench.lazy import lazy_exports
 
 _FROM = {
     "workbench.plant.equilibrium": ("SwingEnergy", "consistent_configuration", "hanging_equilibrium"),
@@ -17,22 +16,4 @@ _FROM = {
                               "default_model_path"),
     "workbench.plant.tasks": ("M1", "M2", "TASK2_JOINTS", "Task1", "Task1Reference", "Task2", "euler_xyz", "rotvec"),
 }
-_MODULE_OF = {name: module for module, names in _FROM.items() for name in names}
-
-__all__ = ["ARM", "JOINT_NAMES", "KINOVA_SPEED_LIMIT", "KINOVA_TORQUE_LIMIT", "NV", "PLATFORM", "Q1", "Q2", "Q3",
-           "Q4", "Q5", "Q6", "Q7", "Q8", "Q9", "Q10", "Plant", "PlatformLimits", "default_model_path", "M1", "M2",
-           "TASK2_JOINTS", "Task1", "Task1Reference", "Task2", "euler_xyz", "rotvec", "SwingEnergy",
-           "consistent_configuration", "hanging_equilibrium"]
-
-
-def __getattr__(name: str) -> Any:
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, __all__ = lazy_exports(__name__, _FROM)
