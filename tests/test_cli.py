@@ -46,7 +46,7 @@ def test_bad_config_file(tmp_path) -> None:
     assert not out.exists()
 
 
-COMMANDS = ("compare", "simulate", "validate", "view", "lab", "optimize", "train")
+COMMANDS = ("compare", "simulate", "validate", "view", "lab", "sweep", "optimize", "train")
 
 
 def test_every_command_is_listed() -> None:

@@ -252,3 +252,46 @@ def test_clear_controller_gives_the_same_episode(env: SwingUpEnv) -> None:
     fast, _ = _rollout(env, 0, actions)
     clear, _ = _rollout(SwingUpEnv(SHORT, agent_rate_hz=20.0, impl="clear"), 0, actions)
     assert np.allclose(fast, clear, rtol=1e-6, atol=1e-7)
+
+
+def test_import_workbench_registers_the_environment_lazily() -> None:
+    """`import workbench` registers workbench/SwingUp-v0 without importing Gymnasium or the simulator,
+    whichever of the two is imported first."""
+    import subprocess
+    import sys
+
+    probe = ("import sys, workbench; "
+             "heavy = [m for m in ('gymnasium', 'mujoco', 'numba', 'torch') if m in sys.modules]; "
+             "assert not heavy, heavy; import gymnasium; spec = gymnasium.spec('workbench/SwingUp-v0'); "
+             "assert spec.entry_point == 'workbench.sim.env:SwingUpEnv'; "
+             "assert 'workbench.sim.env' not in sys.modules")
+    subprocess.run([sys.executable, "-c", probe], check=True)
+    after = ("import gymnasium, workbench; env = gymnasium.make('workbench/SwingUp-v0'); "
+             "assert env.unwrapped.spec.id == 'workbench/SwingUp-v0'")
+    subprocess.run([sys.executable, "-c", after], check=True)
+
+
+def test_delay_holds_the_previous_action_for_the_drawn_delay() -> None:
+    """Randomised actuation delay d: an agent step is d control steps of the previous action, then the new one
+    (replayed by hand on the closed loop of an environment without delay: identical states)."""
+    delayed = SwingUpEnv(SHORT, agent_rate_hz=20.0, randomisation=Randomisation(delay_ms=40.0))
+    plain = SwingUpEnv(SHORT, agent_rate_hz=20.0)
+    drawn = set()
+    for seed in range(6):
+        _, info = delayed.reset(seed=seed)
+        d = round(info["delay_ms"])
+        drawn.add(d)
+        assert 0 <= d <= 40
+        plain.reset(seed=seed)
+        actions = [np.array([0.6, -0.4]), np.array([-0.3, 0.5])]
+        previous = np.zeros(2)
+        for a in actions:
+            obs, *_ = delayed.step(a)
+            if d:
+                plain.loop.advance(d, ElbowSample(previous.copy()))
+            plain.loop.advance(plain.hold_steps - d, ElbowSample(a.copy()))
+            previous = a
+            q, qdot = plain.loop.state()
+            assert np.array_equal(obs, plain._observe()), (seed, d)
+            assert np.array_equal(delayed.plant.data.qpos, q)
+    assert len(drawn) > 1  # drawn per episode

@@ -23,7 +23,8 @@ from workbench.sim.runner import Episode
 
 RATE = 50.0  # a fast agent over short episodes keeps the smoke runs quick
 TINY = {"net_arch": [16, 16], "agent_rate_hz": RATE, "duration_s": 0.2, "learning_starts": 20, "batch_size": 16,
-        "buffer_size": 1000, "eval_every": 40, "checkpoint_every": 30, "eval_q2_0": [0.1, 0.0], "curve_window": 3}
+        "buffer_size": 1000, "eval_every": 40, "checkpoint_every": 30, "eval_q2_0": [0.1, 0.0], "curve_window": 3,
+        "n_envs": 1, "threads": 1, "max_wall_s": None}
 
 
 def _rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -182,7 +183,7 @@ def test_cli_train_smoke(tmp_path: Path) -> None:
     code = main(["train", "sac", "--steps", "30", "--learning-starts", "10", "--net", "8,8", "--agent-rate", "50",
                  "--duration", "0.2", "--batch-size", "8", "--buffer-size", "100", "--eval-q2-0", "0.1",
                  "--out", str(tmp_path / "o"), "--run-dir", str(tmp_path / "r"), "--no-progress",
-                 "--reward", "paper"])
+                 "--reward", "paper", "--n-envs", "1", "--threads", "1"])
     assert code == 0
     meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
     assert meta["reward"] == "paper" and meta["steps"] == 30
@@ -235,7 +236,8 @@ def test_wall_time_limit_stops_training(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------- the output set (policy, metadata, curve, eval)
 SET_FILES = ("policy.zip", "metadata.json", "reward_curve.csv", "eval.csv")
 CLI_TINY = ["--learning-starts", "10", "--net", "8,8", "--agent-rate", "50", "--duration", "0.2", "--batch-size", "8",
-            "--buffer-size", "100", "--eval-q2-0", "0.1", "--eval-every", "20", "--no-progress"]
+            "--buffer-size", "100", "--eval-q2-0", "0.1", "--eval-every", "20", "--no-progress", "--n-envs", "1",
+            "--threads", "1"]
 
 
 def _quiet(_: str) -> None:
@@ -415,3 +417,112 @@ def test_interrupt_during_the_swap_waits_for_it(tmp_path: Path, monkeypatch: pyt
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["policy"]["sha256"] == hashlib.sha256((out / "policy.zip").read_bytes()).hexdigest()
     assert SACReference(out / "policy.zip").rate_hz == RATE
+
+
+# ---------------------------------------------------------------------- References IV: presets, parallel envs
+def test_vectorised_training_counts_every_environment(tmp_path: Path) -> None:
+    """Two environment processes: every finished episode of either is counted, each agent step once."""
+    cfg = SACConfig(total_timesteps=80, **{**TINY, "n_envs": 2, "eval_every": 1000})
+    res = train(cfg, tmp_path / "o", tmp_path / "r", progress=False, log=lambda s: None)
+    assert res.timesteps == 80
+    assert res.episodes == 80 // round(0.2 * RATE)  # 10-step episodes, in both environments
+    meta = json.loads((tmp_path / "r" / "metadata.json").read_text())
+    assert meta["throughput"]["n_envs"] == 2 and meta["env"]["n_envs"] == 2
+    # one gradient step per vectorised step (two transitions) once learning starts at 20 transitions
+    assert meta["gradient_steps"] == (80 - 20) // 2
+    assert meta["throughput"]["agent_steps_per_s"] == pytest.approx(80 / meta["wall_s"], rel=1e-6)
+
+
+def test_sample_efficiency_is_the_first_evaluation_past_the_paper() -> None:
+    from baselines.sac.training import sample_efficiency
+
+    def row(step: int, q: float, peak: float, y: float = 0.0) -> dict:
+        return {"timesteps": step, "episodes": step // 150, "wall_s": step / 10.0, "q2_0": q, "peak_q2_rad": peak,
+                "status": "ok", "y_e_max_mm": y, "orientation_max_mrad": 0.0, "yaw_max_mrad": 0.0}
+
+    evals = [row(300, 0.1, 0.2), row(300, 0.0, 0.1),
+             row(600, 0.1, 0.35, y=0.9),  # past 0.32 rad but task 1 missed: does not count
+             row(600, 0.0, 0.2),
+             row(900, 0.1, 0.33), row(900, 0.0, 0.1)]
+    first = sample_efficiency(evals, [0.1, 0.0], threshold=0.32)
+    assert first[0] == {"q2_0": 0.1, "episodes": 6, "timesteps": 900, "wall_s": 90.0}
+    assert first[1] == {"q2_0": 0.0, "episodes": None, "timesteps": None, "wall_s": None}
+
+
+def _train_args(*extra: str):
+    from workbench.cli.main import build_parser
+
+    return build_parser().parse_args(["train", "sac", *extra])
+
+
+def test_cli_defaults_are_the_shipped_sac_configuration() -> None:
+    from baselines.sac.cli import config_from_args
+    from baselines.sac.config import PRESETS
+
+    assert config_from_args(_train_args()) == SACConfig().to_dict() == SACConfig.preset("sac").to_dict()
+    paper = config_from_args(_train_args("--preset", "sac-paper"))
+    assert paper == SACConfig.preset("sac-paper").to_dict() and paper["reward"] == "paper"
+    assert paper["net_arch"] == [256, 256, 256, 256]  # the paper's four hidden layers of 256
+    # an option beside a preset overrides that one value only
+    seeded = config_from_args(_train_args("--preset", "sac-paper", "--seed", "7"))
+    assert seeded == {**paper, "seed": 7}
+    assert set(PRESETS) == {"sac", "sac-paper", "sac-dr"}
+
+
+def test_cli_config_from_a_metadata_reproduces_it(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from baselines.sac.cli import config_from_args
+
+    meta = tmp_path / "metadata.json"
+    cfg = SACConfig.preset("sac-dr")
+    meta.write_text(json.dumps({"config": cfg.to_dict()}))
+    assert config_from_args(_train_args("--config", str(meta))) == cfg.to_dict()
+    code = main(["train", "sac", "--config", str(meta), "--preset", "sac"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--preset" in err and len(err.strip().splitlines()) == 1
+    meta.write_text(json.dumps({"config": {**cfg.to_dict(), "warp_factor": 9}}))
+    code = main(["train", "sac", "--config", str(meta)])
+    err = capsys.readouterr().err
+    assert code == 2 and "warp_factor" in err and len(err.strip().splitlines()) == 1
+
+
+SHIPPED = ("sac", "sac-paper", "sac-dr")
+
+
+def _shipped_dir(name: str) -> Path:
+    from baselines.sac.training import SHIPPED_SETS
+
+    return SHIPPED_SETS[name]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_each_shipped_policy_is_what_its_preset_trains(name: str) -> None:
+    """`workbench train sac --preset NAME` (for sac: the defaults) trains what models/NAME ships."""
+    d = _shipped_dir(name)
+    if name == "sac-dr" and not (d / "metadata.json").is_file():
+        pytest.skip("the randomised policy is shipped only where it kept 95 % of the nominal peak")
+    meta = json.loads((d / "metadata.json").read_text())
+    assert meta["config"] == SACConfig.preset(name).to_dict()
+    assert meta["policy"]["sha256"] == hashlib.sha256((d / "policy.zip").read_bytes()).hexdigest()
+    eff = meta["sample_efficiency"]["first_reached"]
+    assert [e["q2_0"] for e in eff] == list(INITIAL_ANGLES)
+
+
+@pytest.mark.parametrize("name", SHIPPED[1:])
+@pytest.mark.parametrize("q2_0", INITIAL_ANGLES)
+def test_other_shipped_policies_act_as_recorded(name: str, q2_0: float) -> None:
+    """sac-paper and sac-dr through Episode.run: within 10 % of the peak their selecting evaluation recorded,
+    task 1 kept."""
+    from workbench.references.registry import make
+
+    d = _shipped_dir(name)
+    if not (d / "policy.zip").is_file():
+        pytest.skip(f"{name} is not shipped")
+    meta = json.loads((d / "metadata.json").read_text())
+    (row,) = [r for r in meta["policy"]["best"]["eval"] if r["q2_0"] == q2_0]
+    sc = Scenario(q2_0=q2_0)
+    ref = make(name)
+    trace = Episode(sc).run(ref, name)
+    m = episode_metrics(trace, sc, name)
+    assert m.status == "ok" and ref.name == name
+    assert m.peak_q2_rad >= 0.9 * float(row["peak_q2_rad"])
+    assert m.task1.y_e_max_mm <= 0.5 and m.task1.orientation_max_mrad <= 2.0 and m.task1.yaw_max_mrad <= 2.0

@@ -11,6 +11,8 @@ MODELS_DIR = PROJECT_ROOT / "models"
 REPORTS_DIR = PROJECT_ROOT / "reports"
 RUNS_DIR = PROJECT_ROOT / "runs"
 SAC_DIR = MODELS_DIR / "sac"
+SAC_PAPER_DIR = MODELS_DIR / "sac-paper"
+SAC_DR_DIR = MODELS_DIR / "sac-dr"
 TRAJOPT_DIR = MODELS_DIR / "trajopt"
 
 

@@ -1,4 +1,5 @@
-"""A scenario as data: initial state, horizon, swing-axis mode, reference limits, limit profile.
+"""A scenario as data: initial state, horizon, swing-axis mode, reference limits, limit profile,
+and the perturbations of the simulated plant.
 
 Numbers the user may change have one home, here.  A scenario loads from TOML (its keys at the
 top level, or all of them in a ``[scenario]`` table and nothing beside it) and is validated on
@@ -19,6 +20,70 @@ from workbench.errors import ScenarioError
 
 MODES = ("passive", "paper")
 LIMIT_PROFILES = ("paper", "hardware")
+PUSH_PROFILES = ("pulse", "gust")
+
+
+@dataclass(frozen=True)
+class PerturbationKey:
+    """One perturbation key of :class:`Scenario`: its name, unit, allowed range and meaning.
+
+    ``range`` is ``(lo, hi)`` for a number (``low_open``: ``lo`` itself excluded) or the
+    allowed words for a choice.  Its default in :class:`Scenario` means "nominal".
+    """
+
+    key: str
+    unit: str
+    range: tuple[float, float] | tuple[str, ...]
+    description: str
+    low_open: bool = False
+
+    @property
+    def is_choice(self) -> bool:
+        return isinstance(self.range[0], str)
+
+    def allowed(self) -> str:
+        """``"[0, 3] kg"``, ``"(0, 5] s"`` or ``"pulse, gust"``: the range as the error messages write it."""
+        if self.is_choice:
+            return ", ".join(str(r) for r in self.range)
+        lo, hi = self.range
+        return f"{'(' if self.low_open else '['}{lo:g}, {hi:g}]{' ' + self.unit if self.unit else ''}"
+
+    def check(self, value: Any) -> None:
+        """Raise :class:`ScenarioError` (one line naming the value and what is allowed) unless ``value`` is allowed."""
+        if self.is_choice:
+            if value not in self.range:
+                raise ScenarioError(f"{self.key} = {value!r}{did_you_mean(value, self.range)}: "
+                                    f"allowed values are {self.allowed()}")
+            return
+        lo, hi = self.range
+        if not ((lo < value if self.low_open else lo <= value) and value <= hi):
+            raise ScenarioError(f"{self.key} = {value!r}: allowed range is {self.allowed()}")
+
+
+#: The perturbation keys of :class:`Scenario`, in field order: a model mismatch (the controller and
+#: the references keep the nominal model while the simulated plant differs), measurement and
+#: actuation effects, a push, and the initial swing velocity.  Applied by
+#: :mod:`workbench.plant.perturbation` (``docs/perturbations.md``).
+PERTURBATION_KEYS: tuple[PerturbationKey, ...] = (
+    PerturbationKey("payload_mass_kg", "kg", (0.0, 3.0),
+                    "point mass at the end-effector flange (the end_effector site on bracelet_link)"),
+    PerturbationKey("mass_scale", "", (0.5, 1.5), "masses and inertias of the platform and the arm's links scaled"),
+    PerturbationKey("cable_length_scale", "", (0.5, 1.5), "cable length scaled (the rod's mass kept)"),
+    PerturbationKey("joint_damping_Nms", "N m s/rad", (0.0, 10.0), "viscous damping added to each arm joint"),
+    PerturbationKey("joint_friction_Nm", "N m", (0.0, 5.0), "dry (Coulomb) friction added to each arm joint"),
+    PerturbationKey("sensor_noise_q_rad", "rad", (0.0, 0.2),
+                    "Gaussian noise (std) on every measured q the controller and the reference see"),
+    PerturbationKey("sensor_noise_qdot_rad_s", "rad/s", (0.0, 2.0),
+                    "Gaussian noise (std) on every measured qdot the controller and the reference see"),
+    PerturbationKey("delay_ms", "ms", (0.0, 200.0),
+                    "actuation delay, rounded to whole 1 ms control steps (the first command held until then)"),
+    PerturbationKey("torque_noise_Nm", "N m", (0.0, 10.0), "Gaussian noise (std) on each applied arm joint torque"),
+    PerturbationKey("push_impulse_Ns", "N s", (-50.0, 50.0), "impulse of a horizontal push on the platform along x"),
+    PerturbationKey("push_time_s", "s", (0.0, 600.0), "when the push starts"),
+    PerturbationKey("push_duration_s", "s", (0.0, 5.0), "how long the push lasts", low_open=True),
+    PerturbationKey("push_profile", "", PUSH_PROFILES, "pulse: constant force; gust: raised cosine (1 - cos)"),
+    PerturbationKey("q2dot_0", "rad/s", (-3.0, 3.0), "initial swing velocity (task 1 satisfied at velocity level)"),
+)
 
 
 @dataclass(frozen=True)
@@ -34,11 +99,19 @@ class Scenario:
     ``hardware`` also asks references that can plan (trajopt) to respect Kinova's speed limits.
 
     ``seed``: the seed of whatever is random in a run.  The nominal plant and controller are
-    deterministic, so two episodes of one scenario are identical whatever the seed; it seeds
-    the noise and randomisation of the Gymnasium environment (its first ``reset()`` without a
-    seed uses it) and of sweeps over perturbed plants, and it reaches every reference through
-    ``reset(scenario)`` (a reference that draws random numbers seeds its generator from
-    ``scenario.seed``, so the same seed gives the same episode).  The metrics record it.
+    deterministic, so two episodes of one scenario without noise are identical whatever the
+    seed; it seeds the sensor and torque noise of a perturbed scenario (below), the noise and
+    randomisation of the Gymnasium environment (its first ``reset()`` without a seed uses it),
+    and it reaches every reference through ``reset(scenario)`` (a reference that draws random
+    numbers seeds its generator from ``scenario.seed``, so the same seed gives the same
+    episode).  The metrics record it.
+
+    The perturbation keys (:data:`PERTURBATION_KEYS`, from ``payload_mass_kg`` on; units, ranges
+    and meanings there, the mechanism in :mod:`workbench.plant.perturbation`): the simulated plant
+    differs from the nominal model that the controller and the references keep.  Their defaults
+    mean nominal; :meth:`perturbation` gives those that are not.  :meth:`to_dict` (and so the
+    metrics' ``scenario``) leaves the nominal ones out, so a nominal scenario is recorded exactly
+    as before the keys existed, and a perturbed one with its perturbation.
     """
 
     q2_0: float = 0.1
@@ -52,6 +125,21 @@ class Scenario:
     seed: int = 0
     platform_force_N: float = 20.0
     platform_torque_Nm: float = 2.0
+    # perturbations of the simulated plant (PERTURBATION_KEYS): the defaults are the nominal plant
+    payload_mass_kg: float = 0.0
+    mass_scale: float = 1.0
+    cable_length_scale: float = 1.0
+    joint_damping_Nms: float = 0.0
+    joint_friction_Nm: float = 0.0
+    sensor_noise_q_rad: float = 0.0
+    sensor_noise_qdot_rad_s: float = 0.0
+    delay_ms: float = 0.0
+    torque_noise_Nm: float = 0.0
+    push_impulse_Ns: float = 0.0
+    push_time_s: float = 5.0
+    push_duration_s: float = 0.1
+    push_profile: str = "pulse"
+    q2dot_0: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -85,6 +173,8 @@ class Scenario:
             raise ScenarioError(f"platform_force_N = {self.platform_force_N!r}: allowed range is (0, 1000] N")
         if not 0.0 < self.platform_torque_Nm <= 100.0:
             raise ScenarioError(f"platform_torque_Nm = {self.platform_torque_Nm!r}: allowed range is (0, 100] N m")
+        for spec in PERTURBATION_KEYS:
+            spec.check(getattr(self, spec.key))
 
     # ------------------------------------------------------------------ I/O
     @classmethod
@@ -146,20 +236,43 @@ class Scenario:
         except ScenarioError as exc:
             raise ScenarioError(f"{where}{exc}") from None
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+    def to_dict(self, full: bool = False) -> dict[str, Any]:
+        """Every key and its value, less the perturbation keys at their nominal defaults (``full``: all).
+
+        ``Scenario.from_dict(s.to_dict()) == s`` either way.
+        """
+        d = asdict(self)
+        if not full:
+            nominal = _nominal()
+            for spec in PERTURBATION_KEYS:
+                if d[spec.key] == nominal[spec.key]:
+                    del d[spec.key]
+        return d
+
+    def perturbation(self) -> dict[str, Any]:
+        """The perturbation keys whose values are not nominal, in :data:`PERTURBATION_KEYS` order."""
+        nominal = _nominal()
+        return {s.key: getattr(self, s.key) for s in PERTURBATION_KEYS if getattr(self, s.key) != nominal[s.key]}
 
     def replace(self, **changes: Any) -> Scenario:
         return replace(self, **changes)
 
     def summary(self) -> dict[str, Any]:
-        """The ``scenario`` object of the metrics JSON: every key (the first four first, as before).
+        """The ``scenario`` object of the metrics JSON: :meth:`to_dict` (the first four first, as before).
 
         ``rate_limit`` may be ``inf`` (no limit), which the sanitised outputs of a comparison write as ``null``.
         """
         first = ("q2_0", "duration_s", "mode", "limits")
         d = self.to_dict()
         return {**{k: d[k] for k in first}, **{k: v for k, v in d.items() if k not in first}}
+
+
+def _nominal() -> dict[str, Any]:
+    """The defaults of the perturbation keys (nominal)."""
+    return {f.name: f.default for f in fields(Scenario) if f.name in _PERTURBATION_NAMES}
+
+
+_PERTURBATION_NAMES = frozenset(s.key for s in PERTURBATION_KEYS)
 
 
 def did_you_mean(word: str, allowed: Any) -> str:

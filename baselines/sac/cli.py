@@ -61,11 +61,25 @@ def _angles(text: str) -> list[float]:
     return values
 
 
+#: option dest -> SACConfig field (each option's default is None: the preset's, or --config's, value stands)
+OPTION_FIELDS = {
+    "reward": "reward", "energy_weight": "energy_weight", "task1_weight": "task1_weight", "steps": "total_timesteps",
+    "agent_rate": "agent_rate_hz", "net": "net_arch", "gamma": "gamma", "learning_rate": "learning_rate",
+    "batch_size": "batch_size", "buffer_size": "buffer_size", "learning_starts": "learning_starts",
+    "train_freq": "train_freq", "gradient_steps": "gradient_steps", "q2_0": "q2_0", "q2_0_range": "q2_0_range",
+    "duration": "duration_s", "mode": "mode", "eval_q2_0": "eval_q2_0", "eval_every": "eval_every",
+    "checkpoint_every": "checkpoint_every", "max_wall": "max_wall_s", "rand_mass": "randomise_mass",
+    "rand_cable": "randomise_cable", "noise_q": "noise_q", "noise_qdot": "noise_qdot",
+    "rand_delay": "randomise_delay_ms", "seed": "seed", "threads": "threads", "n_envs": "n_envs",
+    "init_policy": "init_policy",
+}
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from baselines.sac.config import SACConfig
+    from baselines.sac.config import PRESETS, SACConfig
     from workbench.sim.env_config import REWARDS
 
-    D = SACConfig()  # the defaults (one home: the dataclass)
+    D = SACConfig()  # the defaults (one home: the dataclass) = the shipped ``sac`` policy's configuration
 
     def listed(values: list) -> str:
         return ",".join(f"{v:g}" for v in values)
@@ -75,69 +89,85 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "periodic evaluation, checkpoints and resume (Ctrl-C or SIGTERM save a checkpoint; exit 130 or "
                        "143). Writes the policy set (policy.zip, metadata.json, reward_curve.csv, eval.csv) to --out, "
                        "the four files together and only when an evaluation beats the score the set there "
-                       "records; the last line says what was written.")
+                       "records; the last line says what was written. The defaults train the shipped sac policy; "
+                       "--preset sac-paper (the paper's setting) and --preset sac-dr (domain randomisation) the "
+                       "other shipped ones; options given beside a preset or --config override its values.")
     p.add_argument("algorithm", choices=ALGORITHMS, help="the algorithm (sac)")
-    p.add_argument("--reward", choices=REWARDS, default=D.reward,
+    p.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                   help="start from a shipped policy's configuration (default sac: the defaults shown here)")
+    p.add_argument("--config", type=Path, default=None, metavar="METADATA.json",
+                   help="start from the configuration a policy set's metadata.json records (e.g. "
+                   "models/sac-paper/metadata.json: what trained it)")
+    p.add_argument("--reward", choices=REWARDS, default=None,
                    help="paper: exp(-5|q2-1|); energy: that plus the rise of the swing's equivalent amplitude, "
                    f"minus a task-1 error penalty (default {D.reward})")
-    p.add_argument("--energy-weight", type=finite_float(0.0, 1000.0, "1/rad"), default=D.energy_weight,
+    p.add_argument("--energy-weight", type=finite_float(0.0, 1000.0, "1/rad"), default=None,
                    help=f"weight of the amplitude rise in the energy reward (default {D.energy_weight:g})")
-    p.add_argument("--task1-weight", type=finite_float(0.0, 1000.0, ""), default=D.task1_weight,
+    p.add_argument("--task1-weight", type=finite_float(0.0, 1000.0, ""), default=None,
                    help="weight of the task-1 error (over its goal) in the energy reward "
                    f"(default {D.task1_weight:g}; 0: none)")
     p.add_argument("--steps", type=_int_range(1, 10_000_000, "agent steps"), default=None,
                    help=f"total agent steps (default {D.total_timesteps}; "
                    "with --resume: the checkpoint's total unless given)")
-    p.add_argument("--agent-rate", type=finite_float(0.5, 1000.0, "Hz"), default=D.agent_rate_hz,
+    p.add_argument("--agent-rate", type=finite_float(0.5, 1000.0, "Hz"), default=None,
                    help=f"agent rate [Hz] (default {D.agent_rate_hz:g}); the controller runs at 1 kHz")
-    p.add_argument("--net", type=_layers, default=D.net_arch, metavar="W,W,...",
+    p.add_argument("--net", type=_layers, default=None, metavar="W,W,...",
                    help=f"hidden layers of actor and critics (default {listed(D.net_arch)})")
-    p.add_argument("--gamma", type=finite_float(0.5, 0.9999, ""), default=D.gamma,
+    p.add_argument("--gamma", type=finite_float(0.5, 0.9999, ""), default=None,
                    help=f"discount (default {D.gamma:g})")
-    p.add_argument("--learning-rate", type=finite_float(1e-6, 1e-1, ""), default=D.learning_rate,
+    p.add_argument("--learning-rate", type=finite_float(1e-6, 1e-1, ""), default=None,
                    help=f"(default {D.learning_rate:g})")
-    p.add_argument("--batch-size", type=_int_range(1, 65536, ""), default=D.batch_size,
+    p.add_argument("--batch-size", type=_int_range(1, 65536, ""), default=None,
                    help=f"(default {D.batch_size})")
-    p.add_argument("--buffer-size", type=_int_range(1, 10_000_000, "transitions"), default=D.buffer_size,
+    p.add_argument("--buffer-size", type=_int_range(1, 10_000_000, "transitions"), default=None,
                    help=f"replay buffer (default {D.buffer_size})")
-    p.add_argument("--learning-starts", type=_int_range(0, 10_000_000, "steps"), default=D.learning_starts,
+    p.add_argument("--learning-starts", type=_int_range(0, 10_000_000, "steps"), default=None,
                    help=f"random-action steps before learning (default {D.learning_starts})")
-    p.add_argument("--train-freq", type=_int_range(1, 10_000, "steps"), default=D.train_freq,
-                   help=f"agent steps between updates (default {D.train_freq})")
-    p.add_argument("--gradient-steps", type=_int_range(1, 10_000, ""), default=D.gradient_steps,
+    p.add_argument("--train-freq", type=_int_range(1, 10_000, "steps"), default=None,
+                   help=f"environment steps (of all environments at once) between updates (default {D.train_freq})")
+    p.add_argument("--gradient-steps", type=_int_range(1, 10_000, ""), default=None,
                    help=f"gradient steps per update (default {D.gradient_steps})")
-    p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), default=D.q2_0, metavar="RAD",
+    p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), default=None, metavar="RAD",
                    help=f"initial swing angle when --q2-0-range is none (default {D.q2_0:g})")
-    p.add_argument("--q2-0-range", type=_angle_range, default=D.q2_0_range, metavar="LO,HI",
+    p.add_argument("--q2-0-range", type=_angle_range, default=None, metavar="LO,HI",
                    help="draw each episode's initial angle uniformly from [LO, HI] "
                    f"(default {listed(D.q2_0_range) if D.q2_0_range else 'none'}; none: --q2-0)")
-    p.add_argument("--duration", type=finite_float(0.01, 600, "s"), default=D.duration_s, metavar="S",
+    p.add_argument("--duration", type=finite_float(0.01, 600, "s"), default=None, metavar="S",
                    help=f"episode length [s] (default {D.duration_s:g})")
-    p.add_argument("--mode", choices=MODES, default=D.mode, help=f"swing axis (default {D.mode})")
-    p.add_argument("--eval-q2-0", type=_angles, default=D.eval_q2_0, metavar="A,B,...",
+    p.add_argument("--mode", choices=MODES, default=None, help=f"swing axis (default {D.mode})")
+    p.add_argument("--eval-q2-0", type=_angles, default=None, metavar="A,B,...",
                    help=f"initial angles of the periodic deterministic evaluation (default {listed(D.eval_q2_0)})")
-    p.add_argument("--eval-every", type=_int_range(1, 10_000_000, "steps"), default=D.eval_every,
+    p.add_argument("--eval-every", type=_int_range(1, 10_000_000, "steps"), default=None,
                    help=f"evaluate every N agent steps; the best policy is kept (default {D.eval_every})")
-    p.add_argument("--checkpoint-every", type=_int_range(1, 10_000_000, "steps"), default=D.checkpoint_every,
+    p.add_argument("--checkpoint-every", type=_int_range(1, 10_000_000, "steps"), default=None,
                    help=f"checkpoint every N agent steps (default {D.checkpoint_every})")
-    p.add_argument("--max-wall", type=finite_float(1.0, 1e7, "s"), default=D.max_wall_s, metavar="S",
-                   help="stop after S seconds of wall time (summed over resumed sessions), then evaluate and save")
-    p.add_argument("--rand-mass", type=finite_float(0.0, 0.49, ""), default=D.randomise_mass, metavar="FRAC",
+    p.add_argument("--max-wall", type=finite_float(1.0, 1e7, "s"), default=None, metavar="S",
+                   help="stop after S seconds of wall time (summed over resumed sessions), then evaluate and save "
+                   f"(default {D.max_wall_s:g})")
+    p.add_argument("--rand-mass", type=finite_float(0.0, 0.49, ""), default=None, metavar="FRAC",
                    help="domain randomisation: scale each body's mass and inertia by U(1-FRAC, 1+FRAC)")
-    p.add_argument("--rand-cable", type=finite_float(0.0, 0.49, ""), default=D.randomise_cable, metavar="FRAC",
+    p.add_argument("--rand-cable", type=finite_float(0.0, 0.49, ""), default=None, metavar="FRAC",
                    help="domain randomisation: scale the cable length by U(1-FRAC, 1+FRAC)")
-    p.add_argument("--noise-q", type=finite_float(0.0, 1.0, "rad"), default=D.noise_q, metavar="STD",
+    p.add_argument("--noise-q", type=finite_float(0.0, 1.0, "rad"), default=None, metavar="STD",
                    help="sensor noise on the observed q [rad]")
-    p.add_argument("--noise-qdot", type=finite_float(0.0, 1.0, "rad/s"), default=D.noise_qdot, metavar="STD",
+    p.add_argument("--noise-qdot", type=finite_float(0.0, 1.0, "rad/s"), default=None, metavar="STD",
                    help="sensor noise on the observed qdot [rad/s]")
-    p.add_argument("--seed", type=_int_range(0, 2**31 - 1, ""), default=D.seed, help=f"(default {D.seed})")
-    p.add_argument("--threads", type=_int_range(1, 256, ""), default=D.threads,
-                   help=f"torch threads (default {D.threads})")
+    p.add_argument("--rand-delay", type=finite_float(0.0, 200.0, "ms"), default=None, metavar="MS",
+                   help="domain randomisation: actuation delay drawn per episode from [0, MS] ms")
+    p.add_argument("--init-policy", default=None, metavar="POLICY.zip",
+                   help="start from this policy's weights (relative paths: the project's)")
+    p.add_argument("--seed", type=_int_range(0, 2**31 - 1, ""), default=None, help=f"(default {D.seed})")
+    p.add_argument("--threads", type=_int_range(1, 256, ""), default=None,
+                   help=f"torch threads of the gradient steps (default {D.threads})")
+    p.add_argument("--n-envs", type=_int_range(1, 64, "environments"), default=None,
+                   help=f"environments stepped in parallel, each in its own process when more than one "
+                   f"(default {D.n_envs})")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="the policy set: policy.zip, metadata.json, reward_curve.csv, eval.csv, replaced together "
                    "and only by a better evaluation (default runs/sac/policy)")
     p.add_argument("--replace-shipped", action="store_true",
-                   help="allow --out models/sac, the shipped policy set (still only replaced by a better policy)")
+                   help="allow --out to be a shipped policy set (models/sac, models/sac-paper, models/sac-dr; still "
+                   "only replaced by a better policy)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace a set in --out whose score cannot be compared with this run's evaluation "
                    "(other evaluation angles, scenario or plant) at the first evaluation")
@@ -150,6 +180,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def config_from_args(args: argparse.Namespace) -> dict:
+    """The run's configuration as SACConfig fields: the preset's (or --config's), then the options given."""
+    from baselines.sac.config import PRESETS, SACConfig
+    from baselines.sac.policy_set import read_metadata
+    from workbench.errors import UsageError
+
+    if args.preset is not None and args.config is not None:
+        raise UsageError("--preset and --config both given: choose one starting configuration")
+    if args.config is not None:
+        meta = read_metadata(args.config)
+        if not isinstance(meta.get("config"), dict):
+            raise UsageError(f"--config {str(args.config)!r}: its metadata records no 'config' object")
+        base = SACConfig.from_dict(meta["config"]).to_dict()
+    else:
+        base = SACConfig(**PRESETS[args.preset or "sac"]).to_dict()
+    given = {field: getattr(args, dest) for dest, field in OPTION_FIELDS.items() if getattr(args, dest) is not None}
+    return {**base, **given}
+
+
 def run(args: argparse.Namespace) -> int:
     import math
     import signal
@@ -160,21 +209,13 @@ def run(args: argparse.Namespace) -> int:
 
     out = args.out or DEFAULT_OUT
     run_dir = args.run_dir or DEFAULT_RUN_DIR
-    # with --resume and no --steps: the checkpoint's own total (a missing checkpoint is refused by train)
-    steps = args.steps or ((checkpoint_total(run_dir) or 1) if args.resume else SACConfig.total_timesteps)
+    fields = config_from_args(args)
+    if args.resume and args.steps is None:  # with --resume and no --steps: the checkpoint's own total
+        fields["total_timesteps"] = checkpoint_total(run_dir) or 1  # (a missing checkpoint is refused by train)
+    if args.resume and args.max_wall is None:
+        fields["max_wall_s"] = None  # the checkpoint's limit stands
     # SACConfig and the scenario refuse bad values with a UsageError (one line, exit 2)
-    config = SACConfig(reward=args.reward, energy_weight=args.energy_weight,
-                       task1_weight=args.task1_weight, agent_rate_hz=args.agent_rate,
-                       total_timesteps=steps, net_arch=args.net, gamma=args.gamma,
-                       learning_rate=args.learning_rate, batch_size=args.batch_size,
-                       buffer_size=args.buffer_size, learning_starts=args.learning_starts,
-                       train_freq=args.train_freq, gradient_steps=args.gradient_steps, q2_0=args.q2_0,
-                       duration_s=args.duration, mode=args.mode,
-                       q2_0_range=args.q2_0_range, eval_every=args.eval_every, eval_q2_0=args.eval_q2_0,
-                       checkpoint_every=args.checkpoint_every,
-                       max_wall_s=args.max_wall, randomise_mass=args.rand_mass,
-                       randomise_cable=args.rand_cable, noise_q=args.noise_q, noise_qdot=args.noise_qdot,
-                       seed=args.seed, threads=args.threads)
+    config = SACConfig(**fields)
     try:
         result = train(config, out, run_dir, resume=args.resume, progress=not args.no_progress,
                        overwrite=args.overwrite, replace_shipped=args.replace_shipped)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.sac.policy_set import load_policy
-from workbench.paths import SAC_DIR
+from workbench.paths import SAC_DIR, SAC_DR_DIR, SAC_PAPER_DIR
 from workbench.scenario import Scenario
 from workbench.sim.env import DEFAULT_AGENT_RATE_HZ, observation
 
@@ -25,16 +25,21 @@ class SACReference:
     (:func:`~baselines.sac.policy_set.load_policy`): a bad file is a one-line ReferenceProtocolError.
     """
 
+    registry_name = "sac"
+    label = "SAC, energy-shaped reward (ours: the paper's term + the swing's amplitude rise - task-1 error)"
+    #: the shipped policy of this reference
+    default_policy = DEFAULT_POLICY
     #: the training curve of the shipped policy (an instance points at its own policy's)
     training_curve = DEFAULT_POLICY.with_name("reward_curve.csv")
 
-    def __init__(self, policy: str | os.PathLike = DEFAULT_POLICY, rate_hz: float | None = None) -> None:
+    def __init__(self, policy: str | os.PathLike | None = None, rate_hz: float | None = None) -> None:
+        policy = type(self).default_policy if policy is None else policy
         self.path = Path(policy)
         self.training_curve = self.path.with_name("reward_curve.csv")
         # checked on load (archive, spaces, weights, metadata, that the two belong together): one line if not
         self.model, self.metadata, trained_rate = load_policy(self.path, rate_hz)
         self.rate_hz = float(rate_hz if rate_hz is not None else (trained_rate or DEFAULT_AGENT_RATE_HZ))
-        self.name = "sac"
+        self.name = type(self).registry_name
 
     def reset(self, scenario: Scenario) -> None:
         """Nothing to reset: the policy is a function of the state."""
@@ -43,3 +48,24 @@ class SACReference:
     def __call__(self, t: float, q: np.ndarray, qdot: np.ndarray) -> tuple[float, float]:
         action, _ = self.model.predict(observation(q, qdot), deterministic=True)
         return float(action[0]), float(action[1])
+
+
+class SACPaperReference(SACReference):
+    """The SAC policy trained in the paper's setting (section 5: reward exp(-5|q2-1|), 4 x 256 networks,
+    observation [q, qdot]); ``models/sac-paper`` (its metadata says what the paper leaves open and what
+    we chose)."""
+
+    registry_name = "sac-paper"
+    label = "SAC in the paper's setting: reward exp(-5|q2-1|), 4 x 256 networks, observation [q, qdot]"
+    default_policy = SAC_PAPER_DIR / "policy.zip"
+    training_curve = SAC_PAPER_DIR / "reward_curve.csv"
+
+
+class SACRandomisedReference(SACReference):
+    """The SAC policy trained on under domain randomisation (masses, cable length, sensor noise,
+    actuation delay: the paper's future work); ``models/sac-dr``."""
+
+    registry_name = "sac-dr"
+    label = "SAC under domain randomisation (masses, cable, sensor noise, delay): the paper's future work"
+    default_policy = SAC_DR_DIR / "policy.zip"
+    training_curve = SAC_DR_DIR / "reward_curve.csv"

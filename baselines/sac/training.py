@@ -56,12 +56,18 @@ from baselines.sac.policy_set import (
 from workbench.analysis.provenance import provenance
 from workbench.errors import UsageError
 from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text, check_output_dir, dumps
-from workbench.paths import RUNS_DIR, SAC_DIR
+from workbench.paths import PROJECT_ROOT, RUNS_DIR, SAC_DIR, SAC_DR_DIR, SAC_PAPER_DIR
 from workbench.references.protocol import TRAINING_CURVE_COLUMNS
 from workbench.sim.env import TASK1_GOALS, SwingUpEnv
 
 #: the policy set shipped with the workbench: training replaces it only when asked (``replace_shipped``)
 SHIPPED_DIR = SAC_DIR
+#: every shipped set, by preset (baselines.sac.config.PRESETS)
+SHIPPED_SETS = {"sac": SAC_DIR, "sac-paper": SAC_PAPER_DIR, "sac-dr": SAC_DR_DIR}
+#: the paper's swing-up angle (section 5): sample efficiency counts the episodes until an evaluation reaches it
+PAPER_PEAK_RAD = 0.32
+#: the paper's training budget [episodes] (section 5: "around 1300 episodes", about 100 min, 30 environments)
+PAPER_EPISODES = 1300
 DEFAULT_RUN_DIR = RUNS_DIR / "sac"
 #: where a training writes its policy set unless told otherwise: beside its checkpoints, not the shipped one
 DEFAULT_OUT = DEFAULT_RUN_DIR / "policy"
@@ -109,6 +115,34 @@ def eval_score(results: list[dict[str, Any]]) -> float:
     """
     worst = min((r["peak_q2_rad"] if r["status"] == "ok" else 0.0) for r in results)
     return worst if all(meets_task1_goals(r) for r in results) else worst - 1.0
+
+
+def sample_efficiency(evals: Sequence[dict[str, Any]], q2_0s: Sequence[float],
+                      threshold: float = PAPER_PEAK_RAD) -> list[dict[str, Any]]:
+    """For each evaluation angle: the first evaluation whose peak |q2| reached ``threshold`` (task 1 kept).
+
+    Each entry: ``q2_0``, then ``episodes``, ``timesteps``, ``wall_s`` of that evaluation, or
+    ``None`` for the three where no evaluation reached it.
+    """
+    out = []
+    for q in q2_0s:
+        hit = next((e for e in evals if abs(float(e["q2_0"]) - float(q)) < 1e-12 and e["status"] == "ok"
+                    and e["peak_q2_rad"] >= threshold and meets_task1_goals(e)), None)
+        out.append({"q2_0": float(q), **{k: (hit[k] if hit else None) for k in ("episodes", "timesteps", "wall_s")}})
+    return out
+
+
+def resolve_init_policy(path: str | None) -> Path | None:
+    """``config.init_policy`` as a path (relative paths are the project's, so a preset is portable)."""
+    if path is None:
+        return None
+    p = Path(path)
+    return p if p.is_absolute() else PROJECT_ROOT / p
+
+
+def _training_env(config: dict[str, Any]) -> SwingUpEnv:
+    """One training environment (a top-level function: environment processes build theirs with it)."""
+    return SACConfig.from_dict(config).make_env(randomise=True)
 
 
 # ---------------------------------------------------------------------- saving
@@ -220,10 +254,11 @@ def _checkpoint(model: Any, run_dir: Path, mon: _Monitor, config: SACConfig) -> 
     atomic_write_json(run_dir / "last_state.json", {"config": config.to_dict(), **mon.state(model.num_timesteps)})
 
 
-def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: SwingUpEnv) -> dict[str, Any]:
+def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: dict[str, Any]) -> dict[str, Any]:
     """What describes the training up to now (a set's metadata, or the run's at its end)."""
     n_updates = int(getattr(model, "_n_updates", 0))
     steps = int(model.num_timesteps)
+    wall = mon.wall()
     sessions = [*mon.sessions[:-1], {**mon.sessions[-1], "to_step": steps,
                                      "wall_s": mon.wall() - mon.wall_before}] if mon.sessions else []
     return {
@@ -236,16 +271,21 @@ def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: SwingUpEnv) -> 
         "steps": steps,
         "episodes": mon.episodes,
         "gradient_steps": n_updates,
-        "wall_s": mon.wall(),
+        "wall_s": wall,
         "finished": datetime.now(UTC).isoformat(timespec="seconds"),
         "sessions": sessions,
         "policy": {"file": "policy.zip", "selected_by": "best evaluation score (worst peak |q2| over eval_q2_0, "
                    "minus 1 if task 1 missed its goals)",
                    "best": mon.best},
+        "throughput": {"agent_steps_per_s": steps / max(wall, 1e-9),
+                       "gradient_steps_per_s": n_updates / max(wall, 1e-9),
+                       "n_envs": config.n_envs, "torch_threads": config.threads},
+        "sample_efficiency": {"threshold_rad": PAPER_PEAK_RAD, "paper_episodes": PAPER_EPISODES,
+                              "first_reached": sample_efficiency(mon.evals, config.eval_q2_0)},
         "last_eval": mon.evals[-len(config.eval_q2_0):] if mon.evals else [],
         **provenance(),  # project, commit, packages, machine, date: one home with the comparison's
         "config": config.to_dict(),
-        "env": env.config(),
+        "env": env,
     }
 
 
@@ -265,7 +305,7 @@ def _check_folders(out_dir: Path, run_dir: Path, replace_shipped: bool) -> None:
     if run == out or out in run.parents:
         raise UsageError(f"--run-dir {str(run_dir)!r} lies inside --out {str(out_dir)!r}: the policy set there is "
                          "replaced as a whole folder; give the checkpoints a folder of their own")
-    if out == Path(SHIPPED_DIR).resolve() and not replace_shipped:
+    if out in {Path(d).resolve() for d in (SHIPPED_DIR, *SHIPPED_SETS.values())} and not replace_shipped:
         raise UsageError(f"--out {str(out_dir)!r} is the shipped policy set: training replaces it only with "
                          f"--replace-shipped (and then only by a policy that evaluates better); the default --out "
                          f"is {DEFAULT_OUT}")
@@ -320,9 +360,12 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
     checkpoint, then return with ``interrupted = True`` and the ``signal``.  ``on_step(timesteps)``
     is called after every agent step (monitoring; raising ``KeyboardInterrupt`` there interrupts).
     """
+    import functools
+
     import torch
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import SubprocVecEnv
     from tqdm import tqdm
 
     out_dir = Path(out_dir) if out_dir is not None else Path(DEFAULT_OUT)
@@ -350,16 +393,35 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
         config = saved
     if recover(out_dir):
         log(f"restored the previous policy set in {out_dir} (a swap had been cut short)")
+    init = resolve_init_policy(config.init_policy) if state is None else None
+    if init is not None and not init.is_file():
+        raise UsageError(f"init_policy {config.init_policy!r}: no policy at {str(init)!r} (the preset starts from "
+                         "a trained policy; train or restore that one first)")
     torch.set_num_threads(config.threads)
-    env = config.make_env(randomise=True)
     eval_env = config.make_env(randomise=False)
+    # the training environments' settings: the evaluation one's, with the training randomisation
+    env_config = {**eval_env.config(), "randomisation": config.randomisation().to_dict(), "n_envs": config.n_envs}
     run_id = (state or {}).get("run_id") or uuid.uuid4().hex  # kept across resumes: a set of this run is its own
-    baseline = _existing_score(out_dir, config, env.config(), run_id, overwrite, log)  # as the metadata records
+    baseline = _existing_score(out_dir, config, env_config, run_id, overwrite, log)  # as the metadata records
+    make = functools.partial(_training_env, config.to_dict())
+    # one environment in this process, or n_envs processes stepped in parallel (the gradient steps use
+    # config.threads torch threads in this one)
+    env = make() if config.n_envs == 1 else SubprocVecEnv([make] * config.n_envs)
     if state is not None:
         model = SAC.load(run_dir / "last.zip", env=env, device="cpu")
         if (run_dir / "last_replay_buffer.pkl").is_file():
             model.load_replay_buffer(run_dir / "last_replay_buffer.pkl")
         log(f"resuming at step {model.num_timesteps} ({state['episodes']} episodes) from {run_dir}")
+    elif init is not None:
+        model = SAC.load(init, env=env, device="cpu", learning_starts=config.learning_starts,
+                         buffer_size=config.buffer_size, seed=config.seed)
+        arch = list(getattr(model.policy, "net_arch", None) or model.policy_kwargs.get("net_arch", []))
+        if arch and arch != list(config.net_arch):
+            raise UsageError(f"init_policy {config.init_policy!r} has hidden layers {arch}, the configuration "
+                             f"{list(config.net_arch)}: give --net {','.join(map(str, arch))}")
+        model.set_random_seed(config.seed)
+        model.num_timesteps, model._n_updates = 0, 0  # a new run: its steps count from 0
+        log(f"starting from the weights of {init}")
     else:
         model = SAC("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
                     learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
@@ -378,7 +440,7 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
         """The policy, its metadata, curve and evaluations, as one set (see policy_set)."""
         nonlocal target, written
         policy = policy_bytes(model)
-        meta = _metadata(model, mon, config, env)
+        meta = _metadata(model, mon, config, env_config)
         meta["policy"]["sha256"] = sha256(policy)
         files = {"policy.zip": policy, "metadata.json": dumps(meta).encode(),
                  "reward_curve.csv": csv_text(CURVE_COLUMNS, mon.curve).encode(),
@@ -412,15 +474,18 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
     class Callback(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.ret = 0.0
+            self.ret = np.zeros(config.n_envs)  # each environment's return so far
 
         def _on_step(self) -> bool:
-            self.ret += float(self.locals["rewards"][0])
-            bar.update(1)
-            if self.locals["dones"][0]:
-                info = self.locals["infos"][0]
+            rewards, dones = self.locals["rewards"], self.locals["dones"]
+            bar.update(len(dones))
+            for i, done in enumerate(dones):
+                self.ret[i] += float(rewards[i])
+                if not done:
+                    continue
+                info = self.locals["infos"][i]
                 mon.episodes += 1
-                mon.returns.append(self.ret)
+                mon.returns.append(float(self.ret[i]))
                 mon.peaks.append(float(info.get("peak_q2", math.nan)))
                 window = mon.returns[-config.curve_window:]
                 mon.curve.append({"timesteps": self.num_timesteps, "episodes": mon.episodes, "wall_s": mon.wall(),
@@ -428,7 +493,7 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
                 write_csv(run_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)  # progress, beside the checkpoint
                 bar.set_postfix(episodes=mon.episodes, reward=f"{np.mean(window):.2f}",
                                 peak=f"{mon.peaks[-1]:.3f}", refresh=False)
-                self.ret = 0.0
+                self.ret[i] = 0.0
             if self.num_timesteps - mon.last_eval >= config.eval_every:
                 run_eval(self.num_timesteps)
             if self.num_timesteps - mon.last_checkpoint >= config.checkpoint_every:
@@ -466,11 +531,13 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
         bar.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if config.n_envs > 1:
+            env.close()
     mon.sessions[-1].update({"to_step": int(model.num_timesteps), "wall_s": mon.wall() - mon.wall_before})
     _checkpoint(model, run_dir, mon, config)
     write_csv(run_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
     write_csv(run_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
-    meta = _metadata(model, mon, config, env)
+    meta = _metadata(model, mon, config, env_config)
     meta["policy"]["file"] = str(out_dir / "policy.zip") if written else None
     meta.update(interrupted=interrupted, stopped_by=stopped[0],
                 output={"out_dir": str(out_dir), "written": written, "baseline_score": baseline})
@@ -482,4 +549,5 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
 
 __all__ = ["SACConfig", "TrainResult", "train", "evaluate", "rollout", "eval_score", "meets_task1_goals",
            "policy_bytes", "checkpoint_total", "DEFAULT_POLICY", "DEFAULT_OUT", "SHIPPED_DIR",
-           "DEFAULT_RUN_DIR", "CURVE_COLUMNS", "EVAL_COLUMNS", "SET_FILES"]
+           "DEFAULT_RUN_DIR", "CURVE_COLUMNS", "EVAL_COLUMNS", "SET_FILES", "SHIPPED_SETS", "sample_efficiency",
+           "PAPER_PEAK_RAD", "PAPER_EPISODES", "resolve_init_policy"]

@@ -97,7 +97,9 @@ def peak(reference, episode=None):
 shutil.rmtree(RUN, ignore_errors=True)
 config = SACConfig(total_timesteps=TRAIN_STEPS, net_arch=[64, 64], learning_starts=100 if QUICK else 500,
                    batch_size=64 if QUICK else 128, buffer_size=20_000, eval_every=10**9 if QUICK else 2000,
-                   checkpoint_every=10**9, eval_q2_0=[Q2_0])
+                   checkpoint_every=10**9, eval_q2_0=[Q2_0],
+                   # one environment in this process at 10 Hz: a short run, no environment processes to start
+                   n_envs=1, gradient_steps=1, agent_rate_hz=10.0, task1_weight=0.05, max_wall_s=None)
 result = train(config, out_dir=RUN / "policy", run_dir=RUN / "run", progress=False)
 print(f"{result.timesteps} steps, {result.episodes} episodes, {result.wall_s:.0f} s; best evaluation "
       f"{result.best_score:.3f}; policy set written: {result.written is not None}")

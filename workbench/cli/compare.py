@@ -44,6 +44,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="output folder (default reports/)")
     p.add_argument("--json", type=path_arg("file path"), metavar="FILE",
                    help="also write the metrics list here (atomically)")
+    p.add_argument("--sweep", type=path_arg("file path"), default=None, metavar="SWEEP.json",
+                   help="the robustness sweep whose scores join the comparison table (default: $WORKBENCH_SWEEP, "
+                   "else DIR/sweep/sweep.json, where `workbench sweep` writes; used when it ran the same horizon, "
+                   "shaping, limits and mode)")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo filmstrip (and videos)")
     p.add_argument("--video", action="store_true", help="also write an MP4 per episode under DIR/videos/")
     p.add_argument("--full-traces", action="store_true",
@@ -80,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
                            video=args.video and not args.no_render, episode_timeout_s=args.episode_timeout,
                            full_traces=args.full_traces)
     try:
-        result = compare(config, args.out, args.json)
+        result = compare(config, args.out, args.json, sweep=args.sweep)
     except EpisodeInterrupted as exc:
         sys.stderr.write(f"workbench compare: interrupted: {exc}; the previous outputs were left as they were\n")
         return 130

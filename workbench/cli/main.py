@@ -21,7 +21,7 @@ from typing import Any, NoReturn
 from workbench.errors import EXIT_USAGE, UsageError
 
 #: the built-in subcommands, in the order of --help
-BUILTIN_COMMANDS = ("compare", "simulate", "validate", "view", "lab")
+BUILTIN_COMMANDS = ("compare", "sweep", "simulate", "validate", "view", "lab")
 #: where packages register further subcommands
 COMMAND_GROUP = "workbench.commands"
 #: preferred order in --help of the contributed ones (any other follows, sorted)

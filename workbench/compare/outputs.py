@@ -21,7 +21,7 @@ import signal
 import socket
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,7 @@ import numpy as np
 from workbench.analysis.metrics import EpisodeMetrics
 from workbench.errors import UsageError
 from workbench.io import atomic_path, check_output_dir, check_output_file
+from workbench.scenario import Scenario
 
 OUTPUT_FILES = ("report.pdf", "metrics.json", "metrics.csv")
 OUTPUT_DIRS = ("traces", "videos")
@@ -91,9 +92,15 @@ def sanitise(obj: Any) -> Any:
     return obj
 
 
-def metrics_csv(metrics: Iterable[EpisodeMetrics]) -> str:
-    """One :meth:`EpisodeMetrics.flat` row per episode (``task1.y_e_max_mm`` ...); NaN as an empty cell."""
+def metrics_csv(metrics: Iterable[EpisodeMetrics], robustness: Mapping[str, float] | None = None) -> str:
+    """One :meth:`EpisodeMetrics.flat` row per episode (``task1.y_e_max_mm`` ...); NaN as an empty cell.
+
+    ``robustness`` (:func:`robustness_scores`): a last column :data:`ROBUSTNESS_KEY`, the sweep's
+    score of each row's reference (empty where the sweep did not score it).
+    """
     rows = [sanitise(m.flat()) for m in metrics]
+    if robustness is not None:
+        rows = with_robustness(rows, robustness)
     keys: list[str] = []
     for r in rows:
         keys.extend(k for k in r if k not in keys)
@@ -103,6 +110,46 @@ def metrics_csv(metrics: Iterable[EpisodeMetrics]) -> str:
     for r in rows:
         w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
     return buf.getvalue()
+
+
+# ---------------------------------------------------------------------- the robustness score of a sweep
+#: the key (JSON) and column (CSV) of each reference's robustness score, when a sweep result applies
+ROBUSTNESS_KEY = "robustness_score"
+#: a sweep result to read instead of ``<out>/sweep/sweep.json`` (where ``workbench sweep`` writes by default)
+SWEEP_ENV = "WORKBENCH_SWEEP"
+
+
+def find_sweep(out: str | Path, sweep: str | Path | None = None) -> Path | None:
+    """The sweep result a comparison written to ``out`` reads: ``sweep``, else ``$WORKBENCH_SWEEP``, else
+    ``out/sweep/sweep.json`` (``workbench sweep``'s default beside ``workbench compare``'s); ``None`` if absent."""
+    given = sweep if sweep is not None else os.environ.get(SWEEP_ENV) or None
+    path = Path(given) if given is not None else Path(out) / "sweep" / "sweep.json"
+    return path if path.is_file() else None
+
+
+def robustness_scores(out: str | Path, base: Scenario, sweep: str | Path | None = None) -> dict[str, float] | None:
+    """``{reference: robustness score}`` of the sweep found by :func:`find_sweep`, where it applies to ``base``.
+
+    ``None`` when there is no sweep result, it cannot be read, or it ran with another horizon,
+    shaping, limits or mode than the comparison's base scenario (``RobustnessScores.applies_to``).
+    """
+    from workbench.sweep.results import load_scores
+
+    path = find_sweep(out, sweep)
+    if path is None:
+        return None
+    try:
+        found = load_scores(path)
+    except (OSError, ValueError):
+        return None
+    return dict(found.scores) if found.applies_to(base.to_dict()) else None
+
+
+def with_robustness(records: list[dict[str, Any]], robustness: Mapping[str, float] | None) -> list[dict[str, Any]]:
+    """``records`` (metrics JSON objects or CSV rows) each with :data:`ROBUSTNESS_KEY` of its reference added."""
+    if robustness is None:
+        return records
+    return [{**r, ROBUSTNESS_KEY: sanitise(robustness.get(r.get("reference", "")))} for r in records]
 
 
 @contextmanager

@@ -109,6 +109,8 @@ def resolve_references(specs: Sequence[str]) -> list[ReferenceInfo]:
             info.rate_hz = float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) else None
             info.is_optimum = getattr(cls, "is_optimum", False) is True
             info.training_curve = _training_curve_of(cls)
+            label = getattr(cls, "label", "")
+            info.label = " ".join(label.split()) if isinstance(label, str) else ""
         except Exception as exc:  # unknown name, missing module, broken file: marked, not fatal
             info.error = " ".join(str(exc).split()) or type(exc).__name__
             if targets is None:

@@ -51,6 +51,7 @@ class ReferenceInfo:
     is_optimum: bool = False  # declared: its peak is the optimum of the optimality gap
     rate_hz: float | None = None
     training_curve: TrainingCurve | None = None  # declared by the reference, read by the comparison
+    label: str = ""  # declared: what the reference is, in a few words (the report's title page shows it)
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,8 @@ class CompareResult:
     settings: RunSettings
     wall_s: float
     report_s: float = 0.0
+    #: each reference's robustness score from a sweep that applies to this comparison (``None``: no sweep)
+    robustness: dict[str, float] | None = None
 
     def metrics(self) -> list[EpisodeMetrics]:
         """The per-episode metrics, in reference-then-scenario order."""

@@ -26,8 +26,10 @@ from workbench.compare.outputs import (
     metrics_csv,
     os_reason,
     publish,
+    robustness_scores,
     sanitise,
     staging_folder,
+    with_robustness,
 )
 from workbench.compare.references import resolve_references
 from workbench.compare.results import CompareResult, EpisodeOutcome
@@ -76,23 +78,27 @@ def run(config: CompareConfig, staging: Path) -> CompareResult:
 
 
 def compare(config: CompareConfig, out: str | Path = "reports", json_path: str | Path | None = None,
-            build_report: Callable[[CompareResult, Path], None] | None = None) -> CompareResult:
+            build_report: Callable[[CompareResult, Path], None] | None = None,
+            sweep: str | Path | None = None) -> CompareResult:
     """Run the comparison and write its outputs under ``out`` (all of them, or nothing).
 
     ``out`` and ``json_path`` are checked before anything runs; a file-system error while
     writing or installing is an :class:`~workbench.compare.outputs.OutputError` (one line).
+    ``sweep``: the robustness sweep whose scores the table and the metrics carry (default: the
+    one :func:`~workbench.compare.outputs.find_sweep` finds beside ``out``, if it applies).
     """
     from workbench.io import dumps
 
     out, json_file = check_outputs(out, json_path)
     with staging_folder(out) as staging:
         result = run(config, staging)
-        records = sanitise(result.records())
+        result.robustness = robustness_scores(out, config.base, sweep)
+        records = with_robustness(sanitise(result.records()), result.robustness)
         if build_report is None:
             from workbench.report import build_report
         try:
             (staging / "metrics.json").write_text(dumps(records))
-            (staging / "metrics.csv").write_text(metrics_csv(result.metrics()))
+            (staging / "metrics.csv").write_text(metrics_csv(result.metrics(), result.robustness))
             if config.progress and sys.stderr.isatty():
                 sys.stderr.write("compare: writing the report ...\n")
             t0 = time.perf_counter()

@@ -4,11 +4,12 @@
   equilibrium with ``q5, q7`` held at other angles, started a small swing away from it.
 * :func:`perturbed_model`: a copy of the MJCF with the platform's mass (and inertia) scaled,
   or a payload added to the end-effector's link (lab 4).
-* :class:`NominalModelController`: the controller computing on its own, nominal model while the
-  simulation runs a perturbed one (lab 4's model mismatch).
+* :class:`NominalModelController` (at home in :mod:`workbench.plant.perturbation`, imported
+  here for the labs): the controller computing on its own, nominal model while the simulation
+  runs a perturbed one (lab 4's model mismatch).
 
-These belong to ``workbench/plant/`` (perturbations of the simulated plant) once a sweep
-command needs them; the labs are their first user.
+A scenario's perturbation keys (``payload_mass_kg``, ``mass_scale``, ...) do the same in
+memory for any episode (:mod:`workbench.plant.perturbation`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from workbench.paths import default_model_path
+from workbench.plant.perturbation import NominalModelController
 from workbench.scenario import Scenario
 from workbench.sim.runner import Episode
 
@@ -106,49 +108,6 @@ def perturbed_model(path: str | os.PathLike, platform_mass_scale: float = 1.0, p
     out.parent.mkdir(parents=True, exist_ok=True)
     tree.write(out, encoding="unicode")
     return out
-
-
-class NominalModelController:
-    """A controller that computes on its nominal model whatever plant the simulation runs.
-
-    The compiled controller reads the dynamics from the ``MjData`` it is given (MuJoCo's
-    position stage of the model that is simulated), so a perturbed simulation would hand it the
-    true masses.  This wrapper copies the state into data of the controller's own plant (the
-    nominal one), runs MuJoCo's position stage there, and computes the control from that: the
-    controller's ``g``, ``M``, ``Lambda`` and ``mu`` are the nominal ones, the simulated plant the
-    perturbed one.  Everything else is the wrapped controller's.
-    """
-
-    def __init__(self, controller: Any) -> None:
-        import mujoco
-
-        self.inner = controller
-        self._model = controller.plant.model
-        self._data = mujoco.MjData(self._model)
-        self._fwd = mujoco.mj_fwdPosition
-
-    def _nominal(self, d: Any) -> Any:
-        dn = self._data
-        dn.qpos[:] = d.qpos
-        dn.qvel[:] = d.qvel
-        dn.time = d.time
-        self._fwd(self._model, dn)
-        return dn
-
-    def compute_ctrl(self, d: Any, ref: Any, ctrl: np.ndarray) -> Any:
-        return self.inner.compute_ctrl(self._nominal(d), ref, ctrl)
-
-    def compute(self, d: Any, ref: Any) -> Any:
-        return self.inner.compute(self._nominal(d), ref)
-
-    def reset(self) -> None:
-        self.inner.reset()
-
-    def actuator_controls(self, out: Any) -> np.ndarray:
-        return self.inner.actuator_controls(out)
-
-    def __getattr__(self, name: str) -> Any:  # settings and analysis queries: the wrapped controller's
-        return getattr(self.inner, name)
 
 
 def mismatch_episode(model_path: str | os.PathLike, scenario: Scenario | None = None) -> Any:

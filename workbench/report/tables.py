@@ -155,6 +155,20 @@ def draw_table(ax: Any, title: str, header: list[str], rows: list[list[str]], st
     ax.plot([0, 1], [y, y], color="0.3", lw=0.8)
 
 
+def robustness_column(scores: dict[str, float]) -> Column:
+    """The robustness score of each row's reference, from a sweep (``workbench sweep``; bold: the best)."""
+    return Column("robustness\nscore (sweep)", lambda m: scores.get(m.reference), best="max")
+
+
+def tables_of(result: CompareResult) -> list[tuple[str, list[Column]]]:
+    """:data:`TABLES`, the first with a robustness column where the comparison found a sweep's scores."""
+    scores = getattr(result, "robustness", None)
+    if not scores:
+        return TABLES
+    (title, columns), *rest = TABLES
+    return [(title, [*columns, robustness_column(scores)]), *rest]
+
+
 def table_page_count(result: CompareResult) -> int:
     """One page for a few rows; else each table on its own pages of at most twice ``MAX_TABLE_ROWS``."""
     rows = len(result.episodes)
@@ -165,7 +179,7 @@ def table_pages(result: CompareResult) -> list[Figure]:
     notes: dict[str, int] = {}
     groups = [e.scenario.q2_0 for e in result.episodes]
     built = []
-    for k, (title, columns) in enumerate(TABLES):
+    for k, (title, columns) in enumerate(tables_of(result)):
         header, rows, colours = table_rows(result, columns, status=(k == 0), notes=notes)
         offset = len(ROW_HEADERS) + (1 if k == 0 else 0)
         best = {offset + j: _best(rows, offset + j, groups, c.best == "max")

@@ -66,6 +66,8 @@ def title_page(result: CompareResult) -> Figure:
     ]
     for r in result.references:
         ran.append(f"{r.name:<14} {r.target or r.spec}")
+        if r.label:
+            ran += textwrap.wrap(r.label, 62, initial_indent=" " * 15, subsequent_indent=" " * 15)
         ran.append(f"{'':<14} {('rate ' + fmt(r.rate_hz) + ' Hz') if r.rate_hz else 'every 1 kHz step'}"
                    + (f"; NOT LOADED: {r.error}" if r.error else ""))
     setup = ["PLANT, CONTROLLER, LIMITS", *_setup_lines(result.settings, base)]

@@ -30,9 +30,40 @@ def metadata_lines(curve: TrainingCurve) -> list[str]:
         return [curve.metadata_error]
     lines = []
     for k, v in (curve.metadata or {}).items():
+        if k in ("sample_efficiency", "throughput"):
+            continue  # drawn as a table of their own (efficiency_lines)
         if isinstance(v, (str, int, float, bool)) or (isinstance(v, (dict, list)) and len(str(v)) < 110):
             lines.append(f"{k}: {v}")
     return lines[:METADATA_LINES]
+
+
+def _fmt(value: object, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def efficiency_lines(curve: TrainingCurve) -> list[str]:
+    """Sample efficiency (episodes and wall time until an evaluation first reached the paper's
+    0.32 rad, from each initial angle), throughput and the setting, where the metadata records them."""
+    meta = curve.metadata or {}
+    lines: list[str] = []
+    eff = meta.get("sample_efficiency")
+    if isinstance(eff, dict) and isinstance(eff.get("first_reached"), list):
+        lines.append(f"first eval >= {eff.get('threshold_rad', 0.32):g} rad (paper: ~{eff.get('paper_episodes', 1300)} "
+                     "episodes in training)")
+        lines.append("  q2_0    episodes  wall [min]")
+        for row in eff["first_reached"]:
+            if not isinstance(row, dict):
+                continue
+            wall = row.get("wall_s")
+            never = row.get("episodes") is None
+            lines.append(f"  {row.get('q2_0', 0.0):+5.2f}   {'never' if never else _fmt(row.get('episodes'), '>5d'):>8}"
+                         f"  {'' if never else _fmt(None if wall is None else wall / 60.0, '>9.1f')}")
+    thr = meta.get("throughput")
+    if isinstance(thr, dict):
+        lines.append(f"throughput {_fmt(thr.get('agent_steps_per_s'), '.0f')} agent steps/s, "
+                     f"{_fmt(thr.get('gradient_steps_per_s'), '.0f')} gradient steps/s")
+        lines.append(f"  ({thr.get('n_envs')} environment process(es), {thr.get('torch_threads')} torch thread(s))")
+    return lines
 
 
 def training_page(ref: ReferenceInfo) -> Figure:
@@ -67,6 +98,9 @@ def training_page(ref: ReferenceInfo) -> Figure:
             f"wall time      {c['wall_s'][-1] / 60:.1f} min",
             f"final reward   {c['mean_episode_reward'][-1]:.4g}",
             f"best reward    {np.max(c['mean_episode_reward']):.4g}", ""]
+    eff = efficiency_lines(curve)
+    if eff:
+        info += [*eff, ""]
     meta = metadata_lines(curve)
     if meta:
         info.append("metadata")

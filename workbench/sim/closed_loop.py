@@ -18,6 +18,13 @@ controller (:class:`FastHierarchicalController`) the loop calls its kernel direc
 into a buffer the loop owns, without an output object a step).  Both give what the plain
 Python path gives, bit for bit (``tests/test_fast.py``); any other shaper or controller takes
 that plain path.
+
+A perturbed plant (``effects``: :class:`~workbench.plant.perturbation.PlantEffects`, built by
+the episode runner from the scenario) takes the plain path too, one step of it being
+:meth:`ClosedLoop._perturbed_step`: the controller's command goes into a buffer of the effects,
+which write what is applied (delayed, noisy) into ``ctrl`` and the push into ``xfrc_applied``,
+and measure the next state (the sensor noise the controller and the reference see).  The
+nominal path is untouched (no effects: no per-step cost).
 """
 
 from __future__ import annotations
@@ -31,10 +38,12 @@ import numpy as np
 from numba import njit
 
 from workbench.control.compiled import FastHierarchicalController
+from workbench.control.kernels.spatial import rotvec
 from workbench.control.layout import JIT, O_E1, O_LEN, O_TAU, O_UP
 from workbench.control.types import SingularJacobian, TaskReference
 from workbench.errors import WorkbenchError
-from workbench.plant.model import NV, Q2, Q5, Q7, Plant
+from workbench.plant.model import NV, Q1, Q2, Q5, Q7, Plant
+from workbench.plant.perturbation import PlantEffects
 from workbench.references.protocol import ElbowSample
 from workbench.references.shaping import (
     SAMPLE_LEN,
@@ -185,6 +194,38 @@ def _record(rec: np.ndarray, k: int, lay: np.ndarray, bk: np.ndarray, buf: np.nd
 _NO_RECORD = np.zeros((0, RECORD_WIDTH))
 
 
+@njit(**JIT)
+def _task1_error(site_xpos: np.ndarray, site_xmat: np.ndarray, qpos: np.ndarray, ee: int, ref: np.ndarray,
+                 E: np.ndarray, w: np.ndarray, out: np.ndarray, o: int) -> None:
+    """The task-1 error of the state in ``site_xpos``/``site_xmat``/``qpos`` into ``out[o:o + 5]``.
+
+    ``ref``: ``y_ref``, ``R_ref`` (9, row-major), ``q1_ref``; ``E`` (3 x 3) and ``w`` (3) workspace.
+    As :meth:`~workbench.plant.tasks.Task1.error`: ``[y_e - y_ref, rotvec(R R_ref^T), q1 - q1_ref]``.
+    """
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for c in range(3):
+                s += site_xmat[ee, 3 * i + c] * ref[1 + 3 * j + c]
+            E[i, j] = s
+    out[o] = site_xpos[ee, 1] - ref[0]
+    rotvec(E, w)
+    out[o + 1], out[o + 2], out[o + 3] = w[0], w[1], w[2]
+    out[o + 4] = qpos[Q1] - ref[10]
+
+
+class _Stepped:
+    """A perturbed step's output as :meth:`ClosedLoop.advance` reads it: the buffer it records, ``cond``."""
+
+    __slots__ = ("buf", "cond", "out")
+
+    def __init__(self, buf: np.ndarray, cond: float, out: Any) -> None:
+        self.buf, self.cond, self.out = buf, cond, out
+
+    def as_buffer(self) -> np.ndarray:
+        return self.buf
+
+
 class ClosedLoop:
     """One plant and controller stepped at 1 kHz: ``mj_step1`` -> controller -> ``mj_step2``.
 
@@ -195,13 +236,25 @@ class ClosedLoop:
     the control was computed (``mj_step2`` integrates without recomputing them).
 
     ``scenario`` gives the limiter's bounds and rate (default :class:`Scenario`); ``v_eq`` the
-    potential energy the record's ``energy`` is measured from.
+    potential energy the record's ``energy`` is measured from.  ``effects``: a perturbed plant's
+    measurement, actuation and push (:class:`~workbench.plant.perturbation.PlantEffects`; the
+    scenario's perturbation of the *model* is in ``plant``, the simulated one, and the controller
+    computes on its own model); ``true_e1``: record the task-1 error of the simulated state (from
+    ``plant``'s kinematics) instead of the controller's, which differs where the controller sees
+    another model or a noisy state.
     """
 
-    def __init__(self, plant: Plant, controller: Any, scenario: Scenario | None = None, v_eq: float = 0.0) -> None:
+    def __init__(self, plant: Plant, controller: Any, scenario: Scenario | None = None, v_eq: float = 0.0,
+                 effects: PlantEffects | None = None, true_e1: bool = False) -> None:
         self.plant = plant
         self.controller = controller
         self.scenario = scenario or Scenario()
+        self.effects = effects
+        self.true_e1 = bool(true_e1)
+        self._computed = np.zeros(int(plant.model.nu))  # a perturbed step's command before the effects
+        self._e1_ref = np.zeros(11)  # y_ref, R_ref, q1_ref of the recorded true task-1 error
+        self._pbuf = np.empty(O_LEN)  # a perturbed step's recorded buffer
+        self._e1_work = (np.empty((3, 3)), np.empty(3))
         self.model, self.data = plant.model, plant.data
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl  # fixed buffers
         self._warnings = self.data.warning.number  # a view of MuJoCo's warning counters
@@ -221,6 +274,11 @@ class ClosedLoop:
         self._out = np.empty(O_LEN)
 
     @property
+    def perturbed(self) -> bool:
+        """Whether a step is :meth:`_perturbed_step` (effects, or the true task-1 error recorded)."""
+        return self.effects is not None or self.true_e1
+
+    @property
     def controller(self) -> Any:
         return self._controller
 
@@ -238,6 +296,8 @@ class ClosedLoop:
         mujoco.mj_forward(m, d)
         self._warnings0[:] = self._warnings  # a warning from here on ends the episode
         self.controller.reset()  # e.g. a warm-started iteration in the fast implementation
+        if self.effects is not None:
+            self.effects.reset(d.qpos, d.qvel)
         self.limiter = make_shaper(self.scenario, self.plant.dt, d.qpos[[Q5, Q7]])
         self.k = 0
         self.status, self.reason = "ok", ""
@@ -266,17 +326,51 @@ class ClosedLoop:
         """Copies of the current ``(q, qdot)``."""
         return self._qpos.copy(), self._qvel.copy()
 
+    def measured(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the current ``(q, qdot)`` as measured: with sensor noise (``effects``), what the
+        controller and the reference see at the next step; else :meth:`state`."""
+        sensor = self.effects.sensor if self.effects is not None else None
+        return self.state() if sensor is None else (sensor.q.copy(), sensor.qdot.copy())
+
     def diverged(self) -> bool:
         """Non-finite state or ``|qdot|`` beyond :data:`DIVERGENCE_SPEED`."""
         return bool(_diverged(self._qpos, self._qvel, DIVERGENCE_SPEED))
 
     def step(self, cmd: TaskReference) -> Any:
-        """Advance one control period; raises :class:`SingularJacobian` near singularity."""
+        """Advance one control period; raises :class:`SingularJacobian` near singularity.
+
+        The bare nominal step: a perturbed loop's ``effects`` act in :meth:`advance` only.
+        """
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)
         out = self._compute_ctrl(d, cmd, self._ctrl)
         mujoco.mj_step2(m, d)
         return out
+
+    def _perturbed_step(self, cmd: TaskReference) -> _Stepped:
+        """:meth:`step` on a perturbed plant: the effects between the controller and the actuators.
+
+        The controller's command goes into ``_computed``; the effects write the applied controls
+        and the push; after ``mj_step2`` they measure the state reached.  The buffer recorded is
+        the controller's, with the true task-1 error where ``true_e1``.
+        """
+        m, d, fx = self.model, self.data, self.effects
+        mujoco.mj_step1(m, d)
+        computed = self._computed if fx is not None else self._ctrl
+        out = self._compute_ctrl(d, cmd, computed)
+        buf = out.as_buffer()
+        if self.true_e1:
+            pbuf = self._pbuf
+            pbuf[:] = buf
+            _task1_error(d.site_xpos, d.site_xmat, d.qpos, self.plant.ee_site, self._e1_ref, *self._e1_work,
+                         pbuf, O_E1)
+            buf = pbuf
+        if fx is not None:
+            fx.actuate(computed, self._ctrl, d.xfrc_applied)
+        mujoco.mj_step2(m, d)
+        if fx is not None:
+            fx.finish(self._qpos, self._qvel)
+        return _Stepped(buf, float(out.cond), out)
 
     def _compiled_shaper(self) -> Any:
         """The compiled shaper's step with the limiter's state moved into its buffer, or ``None``."""
@@ -318,6 +412,14 @@ class ClosedLoop:
         ctrl = self._controller
         # the kernel directly: the compiled controller itself, and step() not replaced (a subclass's or a test's)
         fast = type(ctrl) is FastHierarchicalController and getattr(step, "__func__", None) is ClosedLoop.step
+        if self.perturbed:  # the plain path, one step of it the perturbed one
+            fast, step = False, self._perturbed_step
+            if self.effects is not None:
+                self.effects.begin(self.k, qpos, qvel)
+            if self.true_e1:
+                ref = self.controller.task1.ref
+                self._e1_ref[0], self._e1_ref[10] = ref.y_e, ref.q1
+                self._e1_ref[1:10] = np.asarray(ref.R, dtype=float).reshape(9)
         if fast:
             kernel, args, cond_limit = ctrl.kernel_call(d, cmd, self._out, self._ctrl)
             settle, out_buf, ctl = ctrl.settle, self._out, self._ctrl

@@ -7,7 +7,7 @@
 * the controller runs at 1 kHz underneath, stepped by the same stepper as the episode runner's
   (:meth:`~workbench.sim.closed_loop.ClosedLoop.advance`, with the controller of
   :func:`~workbench.control.factory.make_controller`); the agent acts at ``agent_rate_hz``
-  (default 10 Hz) and its action is held in between (zero-order hold);
+  (default 5 Hz) and its action is held in between (zero-order hold);
 * reward ``paper`` (default): ``exp(-5 |q2 - 1|)`` of the state at the end of the agent step;
   ``energy``: that term plus ``energy_weight`` times the rise, over the agent step, of the
   swing's *equivalent amplitude* ``A = arccos(cos(q2 - q2_eq) - q2dot^2 / (2 w^2))`` (the
@@ -24,18 +24,22 @@
 * a singular hierarchy (``cond(J_bar)`` past the limit) or a diverged state terminates the
   episode (``info["status"]`` says which), the time limit truncates it;
 * optional domain randomisation (:class:`Randomisation`): body masses and inertias, cable
-  length, Gaussian sensor noise on the observation;
+  length, Gaussian sensor noise on the observation, actuation delay;
 * the seed: ``reset(seed=...)``, or on the first reset without one ``scenario.seed``, seeds the
   generator of the drawn initial angles, the randomisation and the noise.
 
-Why 10 Hz by default: the swing's period is about 2.5 s, so 10 Hz gives ~25 decisions per
-period, ample to pump in phase; the reference rate limit (1.2 rad/s) lets a held command move
-at most 0.12 rad in 100 ms, so a faster agent gains little authority; and 150 decisions per
-15 s episode keep both the credit-assignment horizon (``gamma = 0.99`` looks ~10 s ahead) and
-the gradient-step budget of one update per decision affordable.
+Why 5 Hz by default: the swing's period is about 2.5 s, so 5 Hz gives ~12 decisions per
+period, enough to pump in phase (the optimum reverses the elbows twice a period); the shaping's
+acceleration bound (10 rad/s^2) lets a command held for 200 ms move the elbow up to 0.2 rad
+from rest, four times what 100 ms allows, so an exploring agent's actions move the swing (at
+10 Hz under that bound, random actions barely do, and learning is slower: measured in
+References IV); and 75 decisions per 15 s episode keep the credit-assignment horizon
+(``gamma = 0.99`` looks ~20 s ahead, past the episode) and the gradient-step budget of one
+update per decision affordable.
 
-Registered on import as ``workbench/SwingUp-v0``: ``gymnasium.make("workbench/SwingUp-v0",
-reward="energy")`` after ``import workbench.sim.env``.
+Registered as ``workbench/SwingUp-v0`` by ``import workbench`` (which imports neither Gymnasium
+nor this module: the registration waits for Gymnasium's import, see :mod:`workbench`):
+``import workbench, gymnasium; gymnasium.make("workbench/SwingUp-v0", reward="energy")``.
 """
 
 from __future__ import annotations
@@ -64,6 +68,7 @@ from workbench.sim.env_config import (
     TASK1_GOALS,
     TASK1_PENALTY_CAP,
     Randomisation,
+    register,
 )
 
 #: observation bound on |q| [rad] (|qdot| is bounded by the divergence speed); observations are clipped to it
@@ -172,6 +177,8 @@ class SwingUpEnv(gym.Env):
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._obs = np.zeros(2 * NV, dtype=np.float32)
+        self._delay = 0  # this episode's actuation delay [control steps]
+        self._held = np.zeros(2)
 
     # the episode's state lives in the stepper
     @property
@@ -243,6 +250,12 @@ class SwingUpEnv(gym.Env):
             seed = self.scenario.seed
         super().reset(seed=seed)
         drawn = self._randomise_dynamics() if self.randomisation.dynamics else {}
+        self._delay = 0
+        if self.randomisation.delay_ms > 0.0:
+            top = int(round(self.randomisation.delay_ms * 1e-3 / self.dt))
+            self._delay = int(self.np_random.integers(0, top + 1))
+            drawn["delay_ms"] = self._delay * self.dt * 1e3
+        self._held = np.zeros(2)  # the action in force (the limiter starts at the home pose, 0 rad)
         if options and options.get("q2_0") is not None:
             q2_0 = float(options["q2_0"])
         elif self.q2_0_range is not None:
@@ -266,8 +279,16 @@ class SwingUpEnv(gym.Env):
         if a.shape != (2,) or not np.all(np.isfinite(a)):
             raise UsageError(f"action {action!r}: expected two finite numbers (q5_ref, q7_ref)")
         loop = self.loop
-        loop.advance(min(self.hold_steps, self.n_steps - loop.k), ElbowSample(a.copy()))
-        e1_max = loop.e1_max  # over this agent step [m, rad, rad]
+        steps = min(self.hold_steps, self.n_steps - loop.k)
+        e1_max = np.zeros(3)
+        late = min(self._delay, steps)
+        if late:  # the delayed action: the previous one holds until it arrives
+            loop.advance(late, ElbowSample(self._held.copy()))
+            e1_max = loop.e1_max
+        if steps > late and loop.status == "ok":
+            loop.advance(steps - late, ElbowSample(a.copy()))
+            e1_max = np.maximum(e1_max, loop.e1_max)  # over this agent step [m, rad, rad]
+        self._held = a.copy()
         terminated = loop.status != "ok"
         if terminated:
             reward = 0.0  # the state is no longer trusted; the lost future reward is the penalty
@@ -316,13 +337,7 @@ class SwingUpEnv(gym.Env):
                 "swing_omega_rad_s": self.omega, "q2_eq_rad": self.q2_eq}
 
 
-def register() -> None:
-    """Register ``workbench/SwingUp-v0`` with gymnasium (idempotent)."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="workbench.sim.env:SwingUpEnv", disable_env_checker=False)
-
-
-register()
+register()  # idempotent: for code that imports this module directly
 
 __all__ = ["ENV_ID", "OBS_HIGH", "observation", "REWARDS", "DEFAULT_AGENT_RATE_HZ", "DEFAULT_ENERGY_WEIGHT",
            "DEFAULT_TASK1_WEIGHT", "TASK1_GOALS", "TASK1_PENALTY_CAP", "SwingUpEnv", "Randomisation",

@@ -12,6 +12,13 @@ and a one-line reason naming the exception and the reference's file and line
 reference raises (a missing cached solution, a missing policy: bad input, exit code 2) passes
 through, as does what it returns outside the protocol (:func:`~workbench.references.protocol.normalise`).
 
+A scenario's perturbation (:data:`~workbench.scenario.PERTURBATION_KEYS`,
+:mod:`workbench.plant.perturbation`) is simulated with the controller on the nominal model: the
+episode simulates a perturbed copy of the plant (``plant``), the controller computes on its own
+(``nominal_plant``) from the measured state, and the loop applies the delay, the torque noise and
+the push.  The references see the measured state (the noisy one, the same as the controller's).
+A nominal scenario runs exactly as before (the same objects, the compiled path).
+
 Speed (``benchmarks/step.py``): per step the loop makes one compiled call that records the
 step into a preallocated array and checks the next state for divergence; the trace's fields
 are split from that array, and the Euler angles computed from the recorded rotation
@@ -31,8 +38,16 @@ import numpy as np
 
 from workbench.control.factory import make_controller
 from workbench.errors import UsageError
-from workbench.plant.equilibrium import SwingEnergy, consistent_configuration, hanging_equilibrium
-from workbench.plant.model import Plant, PlatformLimits
+from workbench.plant.equilibrium import FREE_JOINTS, SwingEnergy, consistent_configuration, hanging_equilibrium
+from workbench.plant.model import NV, Q2, Plant, PlatformLimits
+from workbench.plant.perturbation import (
+    NominalModelController,
+    PlantEffects,
+    perturbs_model,
+    perturbs_sensor,
+    simulated_plant,
+)
+from workbench.plant.tasks import Task1
 from workbench.references.protocol import ElbowSample, check_protocol, normalise
 from workbench.scenario import Scenario
 from workbench.sim.closed_loop import ClosedLoop, EpisodeStop
@@ -82,25 +97,63 @@ def call_reference(reference: Any, name: str, t: float, q: np.ndarray, qdot: np.
         raise EpisodeStop("failed", reference_failure(exc, reference, name, "__call__")) from exc
 
 
+def consistent_velocity(plant: Plant, task1: Task1, q: np.ndarray, q2dot: float) -> np.ndarray:
+    """The velocity at ``q`` with ``q2dot`` on the swing axis and task 1 at rest (``J1 qdot = 0``).
+
+    As :func:`~workbench.plant.equilibrium.consistent_configuration` at the velocity level: the
+    elbows (task 2) and ``q1`` at rest, the joints it solves for (``q3, q8, q9, q10``) moving so
+    that the end-effector's y velocity and angular velocity are zero.
+    """
+    qdot = np.zeros(NV)
+    qdot[Q2] = q2dot
+    if q2dot == 0.0:
+        return qdot
+    d = plant.set_state(q, np.zeros(NV))
+    J = task1.jacobian(d)[:4]
+    cols = list(FREE_JOINTS)
+    qdot[cols] = -np.linalg.solve(J[:, cols], J[:, Q2] * q2dot)
+    return qdot
+
+
 class Episode:
     """Reusable closed-loop runner for one plant and scenario family.
 
-    ``plant`` and ``controller`` are built once; :meth:`run` executes one episode.
+    ``plant`` and ``controller`` are built once; :meth:`run` executes one episode.  ``plant``
+    (or the one loaded) is the nominal plant, the controller's; where the scenario perturbs the
+    model, ``self.plant`` is the simulated copy (:func:`~workbench.plant.perturbation.simulated_plant`)
+    and ``self.nominal_plant`` the controller's; where it perturbs the model or the measurement,
+    ``self.controller`` is the controller wrapped in a
+    :class:`~workbench.plant.perturbation.NominalModelController`.  The hanging equilibrium,
+    the energy and the initial state are the simulated plant's.
     """
 
     def __init__(self, scenario: Scenario, plant: Plant | None = None, controller: Any = None) -> None:
         self.scenario = scenario
         limits = PlatformLimits(scenario.platform_force_N, scenario.platform_torque_Nm)
-        self.plant = plant or Plant.load(platform_limits=limits)
-        self.controller = controller or make_controller(self.plant, mode=scenario.mode)
+        self.nominal_plant = plant or Plant.load(platform_limits=limits)
+        self.plant = simulated_plant(self.nominal_plant, scenario)
+        controller = controller or make_controller(self.nominal_plant, mode=scenario.mode)
+        self.effects = PlantEffects.for_scenario(scenario, self.plant)
+        wrapped = perturbs_model(scenario) or perturbs_sensor(scenario)
+        if wrapped:
+            inner = controller.inner if isinstance(controller, NominalModelController) else controller
+            controller = NominalModelController(inner, self.effects.sensor if self.effects else None)
+        self.controller = controller
         self.q_eq = hanging_equilibrium(self.plant, self.controller.task1)
         self.energy = SwingEnergy.about(self.plant, self.q_eq)
-        self.loop = ClosedLoop(self.plant, self.controller, scenario, v_eq=float(self.energy.V_eq))
+        self.loop = ClosedLoop(self.plant, self.controller, scenario, v_eq=float(self.energy.V_eq),
+                               effects=self.effects, true_e1=wrapped)
 
     def initial_state(self, q2_0: float | None = None) -> np.ndarray:
         """At rest, task 1 satisfied, ``q2 = q2_0``."""
         q2 = self.scenario.q2_0 if q2_0 is None else q2_0
         return consistent_configuration(self.plant, self.controller.task1, q2)
+
+    def initial_velocity(self, q: np.ndarray, q2dot_0: float | None = None) -> np.ndarray | None:
+        """The initial velocity at ``q``: ``q2dot = q2dot_0`` (default the scenario's), task 1 at rest
+        (:func:`consistent_velocity`); ``None`` (at rest) where it is zero."""
+        v = self.scenario.q2dot_0 if q2dot_0 is None else q2dot_0
+        return None if v == 0.0 else consistent_velocity(self.plant, self.controller.task1, q, v)
 
     def run(self, reference: Any, name: str = "reference", progress: Any = None) -> Trace:
         """Run one episode of ``scenario.duration_s`` and return its :class:`Trace`.
@@ -113,7 +166,8 @@ class Episode:
         sc = self.scenario
         loop, d, dt = self.loop, self.plant.data, self.plant.dt
         n = int(round(sc.duration_s / dt))
-        loop.reset(self.initial_state())
+        q0 = self.initial_state()
+        loop.reset(q0, self.initial_velocity(q0))
         meta = {"reference": name, "scenario": sc.to_dict(), "q_eq": self.q_eq.tolist()}
 
         rec = np.zeros((max(n, 1), RECORD_WIDTH))
@@ -125,12 +179,16 @@ class Episode:
         hold = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz else 1
         prev: Any = None  # the reference's last value
         sample: Any = None  # and its sample
+        sensor = self.effects.sensor if self.effects is not None else None  # None: the state exactly
 
         def sample_at(k: int) -> ElbowSample:
             nonlocal prev, sample
             row = rec[k]
             try:  # call_reference's guard, inline: this runs at up to 1 kHz
-                value = reference(k * dt, row[_Q].copy(), row[_QDOT].copy())
+                if sensor is None:
+                    value = reference(k * dt, row[_Q].copy(), row[_QDOT].copy())
+                else:  # what the sensor measured at step k, as the controller sees it
+                    value = reference(k * dt, sensor.q.copy(), sensor.qdot.copy())
             except UsageError:
                 raise
             except Exception as exc:  # ends the episode before step k (ClosedLoop.advance)

@@ -1,0 +1,126 @@
+"""``workbench sweep``: robustness sweeps (families x levels x seeds x references) on Dask -> sweep.json/.csv/.pdf."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from workbench.cli.common import finite_float, path_arg, scenario_from_args
+from workbench.scenario import LIMIT_PROFILES, MODES
+
+if TYPE_CHECKING:
+    from workbench.sweep.results import SweepResult
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: 1 to 256 processes)") from None
+    if not 1 <= value <= 256:
+        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [1, 256] processes")
+    return value
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from workbench.sweep.config import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_OUT, DEFAULT_REFERENCES, DEFAULT_SEEDS
+    from workbench.sweep.families import FAMILIES
+    from workbench.sweep.results import DEFAULT_SUCCESS_FRACTION
+
+    p = sub.add_parser(
+        "sweep", help="robustness sweeps: perturbation families x levels x seeds x references (Dask)",
+        description="Run every reference under perturbations of the simulated plant (the controller and the "
+        "references keep the nominal model), family by family and level by level, on a local Dask cluster or "
+        "an existing one (--scheduler). An episode succeeds when it finishes ok, reaches --success-fraction of "
+        "the same reference's nominal peak |q2| and keeps task 1 within its goals; the robustness score is the "
+        "mean over families of the mean success over levels (RealAIGym style). Writes sweep.json, sweep.csv and "
+        "sweep.pdf under --out; every finished episode is cached, so an interrupted sweep resumes. "
+        f"Families: {', '.join(FAMILIES)} (--list for units and default levels).")
+    p.add_argument("--list", action="store_true", help="list the families, their units and default levels, and exit")
+    p.add_argument("--reference", action="append", metavar="NAME",
+                   help="a registered name, module:Class or path/to/file.py:Class (repeatable; default "
+                   f"{' '.join(DEFAULT_REFERENCES)}: those that cannot be constructed are skipped with a warning)")
+    p.add_argument("--family", action="append", metavar="NAME", choices=list(FAMILIES),
+                   help="a perturbation family (repeatable; default all)")
+    p.add_argument("--levels", action="append", metavar="FAMILY=L1,L2,...",
+                   help="levels of one family instead of its defaults (repeatable), e.g. payload_mass=0,0.5,1; "
+                   "initial_state takes pairs Q2:Q2DOT, e.g. initial_state=0.1:0,0.1:1")
+    p.add_argument("--seeds", default=None, metavar="N|S1,S2,...",
+                   help=f"seeds of the random families: a count N (0..N-1) or a list (default {len(DEFAULT_SEEDS)}); "
+                   "a deterministic family runs the first seed only")
+    p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), dest="q2_0", metavar="RAD",
+                   help="initial swing angle of every family but initial_state [rad] (default 0.1)")
+    p.add_argument("--duration", type=finite_float(0.001, 600, "s"), metavar="S",
+                   help="episode length [s] (default 15: trajopt's cached solutions are for 15 s)")
+    p.add_argument("--mode", choices=MODES, help="swing axis: passive (default) or paper")
+    p.add_argument("--limits", choices=LIMIT_PROFILES, help="paper (default) or hardware")
+    p.add_argument("--config", type=path_arg("scenario file (FILE.toml)"), metavar="FILE.toml",
+                   help="base scenario file (TOML, no perturbation keys); options override its values")
+    p.add_argument("--success-fraction", type=finite_float(1e-6, 1.0, ""), default=DEFAULT_SUCCESS_FRACTION,
+                   metavar="F", help="fraction of the nominal peak |q2| an episode must reach to succeed "
+                   f"(default {DEFAULT_SUCCESS_FRACTION:g})")
+    p.add_argument("--out", type=path_arg("folder path"), default=DEFAULT_OUT, metavar="DIR",
+                   help="output folder (default reports/sweep/; its cache/ holds every finished episode)")
+    p.add_argument("--json", type=path_arg("file path"), metavar="FILE", help="also write sweep.json here")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="send the episodes to this Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: a local "
+                   "cluster of --workers processes)")
+    p.add_argument("--workers", type=_workers, metavar="N",
+                   help="worker processes of the local cluster, one thread each (default: the usable CPUs)")
+    p.add_argument("--connect-timeout", type=finite_float(0.1, 3600, "s"), default=DEFAULT_CONNECT_TIMEOUT_S,
+                   metavar="S", help=f"how long to wait for --scheduler and its first worker (default "
+                   f"{DEFAULT_CONNECT_TIMEOUT_S:g} s)")
+    p.add_argument("--no-cache", action="store_true",
+                   help="run every episode again (the results still go to the cache)")
+    p.add_argument("--cache-dir", type=path_arg("folder path"), metavar="DIR",
+                   help="the episode cache (default: cache/ under --out)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from workbench.sweep.families import family_table
+
+    if args.list:
+        print(family_table())
+        return 0
+    from workbench.sweep.config import DEFAULT_SEEDS, SweepConfig, default_workers, parse_seeds
+    from workbench.sweep.families import FAMILIES, parse_levels_option
+    from workbench.sweep.outputs import check_outputs, write_outputs
+    from workbench.sweep.run import SweepInterrupted, check_address, default_cache_dir, sweep
+
+    out, json_path = check_outputs(args.out, args.json)
+    if args.scheduler is not None:
+        check_address(args.scheduler)
+    levels = parse_levels_option(args.levels)
+    families = tuple(args.family) if args.family else tuple(FAMILIES)
+    base = scenario_from_args(args)
+    config = SweepConfig(references=tuple(args.reference) if args.reference else None, families=families,
+                         levels=levels, seeds=parse_seeds(args.seeds) if args.seeds else DEFAULT_SEEDS, base=base,
+                         success_fraction=args.success_fraction, scheduler=args.scheduler,
+                         workers=args.workers or default_workers(), cache=not args.no_cache,
+                         connect_timeout_s=args.connect_timeout)
+    cache_dir = args.cache_dir or default_cache_dir(out)
+    try:
+        result = sweep(config, cache_dir)
+    except SweepInterrupted as exc:
+        sys.stderr.write(f"workbench sweep: interrupted: {exc}\n")
+        return 130
+    written = write_outputs(result, Path(out), json_path)
+    _summary(result)
+    print(f"wrote {', '.join(str(p) for p in written)} ({result.computed} episodes run, {result.cached} cached, "
+          f"{result.wall_s:.1f} s)")
+    return 0
+
+
+def _summary(result: SweepResult) -> None:
+    """The scores on the terminal: one line per reference, best first."""
+    from workbench.report import fmt
+
+    _, per_family, total = result.scores()
+    fams = [f.name for f in result.families]
+    print(f"{'reference':<14} {'score':>6}  " + " ".join(f"{f[:12]:>12}" for f in fams))
+    for ref in sorted(result.references, key=lambda r: -total.get(r, -1.0)):
+        print(f"{ref:<14} {fmt(total.get(ref)):>6}  "
+              + " ".join(f"{fmt(per_family.get(ref, {}).get(f)):>12}" for f in fams))

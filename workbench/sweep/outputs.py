@@ -1,0 +1,67 @@
+"""A sweep's outputs: ``sweep.json``, ``sweep.csv`` and ``sweep.pdf`` under ``--out``, each written atomically.
+
+* ``sweep.json``: :meth:`~workbench.sweep.results.SweepResult.to_json` (settings, families and
+  their levels, references, the robustness score per reference, the family scores, the
+  success ratio per family x level x reference, every episode with its metrics and verdict,
+  provenance); NaN written as ``null``.  ``workbench compare`` reads its ``scores``.
+* ``sweep.csv``: one row per episode: family, level, seed, reference, success and why not,
+  the nominal peak it was judged against, cached, key, then the metrics (``EpisodeMetrics.flat``).
+* ``sweep.pdf``: :mod:`workbench.report.robustness` (scores, robustness curves).
+
+The PDF and the CSV are written first and ``sweep.json`` (the index a comparison reads) last.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+from workbench.analysis.metrics import flatten
+from workbench.compare.outputs import sanitise
+from workbench.io import atomic_write_text, check_output_dir, check_output_file, dumps
+from workbench.sweep.results import SweepResult
+
+OUTPUT_FILES = ("sweep.json", "sweep.csv", "sweep.pdf")
+#: the CSV's first columns (the metrics' flattened keys follow)
+ROW_COLUMNS = ("family", "level", "seed", "reference", "success", "why", "nominal_peak_rad", "cached", "key")
+
+
+def check_outputs(out: str | Path, json_path: str | Path | None) -> tuple[Path, Path | None]:
+    """Refuse, before any work, an ``--out`` or ``--json`` the sweep could not write (one line, exit 2)."""
+    return check_output_dir(out, "--out"), check_output_file(json_path, "--json")
+
+
+def sweep_csv(result: SweepResult) -> str:
+    """One row per episode (:data:`ROW_COLUMNS`, then the metrics); NaN and missing values as empty cells."""
+    rows = []
+    for r in result.rows:
+        head = {"family": r.family, "level": r.label, "seed": r.seed, "reference": r.reference,
+                "success": int(r.success), "why": r.why, "nominal_peak_rad": r.nominal_peak_rad,
+                "cached": int(r.cached), "key": r.key}
+        rows.append(sanitise({**head, **flatten(r.metrics)}))
+    keys: list[str] = list(ROW_COLUMNS)
+    for row in rows:
+        keys.extend(k for k in row if k not in keys)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in keys})
+    return buf.getvalue()
+
+
+def write_outputs(result: SweepResult, out: Path, json_path: Path | None = None) -> list[Path]:
+    """Write the PDF, the CSV and the JSON (and the ``--json`` copy) under ``out``; the paths written."""
+    from workbench.report.robustness import build_sweep_report
+
+    out.mkdir(parents=True, exist_ok=True)
+    build_sweep_report(result, out / "sweep.pdf")
+    atomic_write_text(out / "sweep.csv", sweep_csv(result))
+    text = dumps(sanitise(result.to_json()))
+    atomic_write_text(out / "sweep.json", text)
+    written = [out / name for name in OUTPUT_FILES]
+    if json_path is not None:
+        atomic_write_text(json_path, text)
+        written.append(json_path)
+    return written
