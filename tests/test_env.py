@@ -215,13 +215,14 @@ def test_singular_and_diverged_terminate(monkeypatch: pytest.MonkeyPatch) -> Non
 
 def test_domain_randomisation_changes_and_restores_the_model() -> None:
     e = SwingUpEnv(SHORT, agent_rate_hz=20.0, randomisation=Randomisation(mass=0.2, cable=0.1))
+    platform = e.plant.model.body("platform").id
     nominal_mass = e._nominal["body_mass"].copy()
-    nominal_platform = e._nominal["body_pos"][e._platform].copy()
+    nominal_platform = e._nominal["body_pos"][platform].copy()
     _, info = e.reset(seed=1)
     m = e.plant.model
     ratio = m.body_mass[1:] / nominal_mass[1:]
     assert np.all((ratio >= 0.8) & (ratio <= 1.2)) and not np.allclose(ratio, 1.0)
-    s = m.body_pos[e._platform][2] / nominal_platform[2]
+    s = m.body_pos[platform][2] / nominal_platform[2]
     assert 0.9 <= s <= 1.1 and s == pytest.approx(info["cable_scale"])
     first = m.body_mass.copy()
     e.reset(seed=2)

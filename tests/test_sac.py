@@ -24,7 +24,7 @@ from workbench.sim.runner import Episode
 RATE = 50.0  # a fast agent over short episodes keeps the smoke runs quick
 TINY = {"net_arch": [16, 16], "agent_rate_hz": RATE, "duration_s": 0.2, "learning_starts": 20, "batch_size": 16,
         "buffer_size": 1000, "eval_every": 40, "checkpoint_every": 30, "eval_q2_0": [0.1, 0.0], "curve_window": 3,
-        "n_envs": 1, "threads": 1, "max_wall_s": None}
+        "n_envs": 1, "threads": 1, "gradient_steps": 1}
 
 
 def _rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -526,3 +526,19 @@ def test_other_shipped_policies_act_as_recorded(name: str, q2_0: float) -> None:
     assert m.status == "ok" and ref.name == name
     assert m.peak_q2_rad >= 0.9 * float(row["peak_q2_rad"])
     assert m.task1.y_e_max_mm <= 0.5 and m.task1.orientation_max_mrad <= 2.0 and m.task1.yaw_max_mrad <= 2.0
+
+
+def test_a_run_from_a_trained_policy_selects_only_what_it_trained(tmp_path: Path, small_model) -> None:
+    """init_policy (the sac-dr preset's start): steps count from 0, and the evaluations before the first
+    gradient step are recorded but never selected (they evaluate the given policy, not this run's)."""
+    start = tmp_path / "start.zip"
+    start.write_bytes(policy_bytes(small_model))
+    cfg = SACConfig(total_timesteps=60, **{**TINY, "init_policy": str(start), "eval_every": 15,
+                                           "learning_starts": 30})
+    res = train(cfg, tmp_path / "o", tmp_path / "r", progress=False, log=lambda s: None)
+    meta = json.loads((tmp_path / "r" / "metadata.json").read_text())
+    assert res.timesteps == 60 and meta["sessions"][0]["from_step"] == 0
+    assert meta["gradient_steps"] == 60 - 30
+    _, erows = _rows(tmp_path / "r" / "eval.csv")
+    assert {int(r["timesteps"]) for r in erows} == {15, 30, 45, 60}  # all recorded
+    assert meta["policy"]["best"]["timesteps"] > 30  # selected among the trained policies only

@@ -229,13 +229,15 @@ def test_a_second_run_computes_nothing_and_a_new_seed_or_level_only_those(cluste
 
 def test_ctrl_c_keeps_every_finished_episode_and_exits_130(cluster, tmp_path, capsys) -> None:
     out = tmp_path / "out"
+    # 12 s episodes: the other nine take seconds after the first is cached, even on a loaded machine
     args = ["sweep", "--reference", "energy", "--family", "delay", "--levels", "delay=0,1,2,3,4,5,6,7,8,9",
-            "--duration", "4", "--scheduler", cluster.address, "--out", str(out)]
+            "--duration", "12", "--scheduler", cluster.address, "--out", str(out)]
     p = subprocess.Popen([sys.executable, "-m", "workbench", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     deadline = time.monotonic() + 120
     while not list((out / "cache").glob("??/*.json")) and time.monotonic() < deadline and p.poll() is None:
         time.sleep(0.05)
+    assert p.poll() is None, "the sweep ended before its first episode was cached"
     p.send_signal(signal.SIGINT)
     stdout, stderr = p.communicate(timeout=60)
     assert p.returncode == 130, stderr

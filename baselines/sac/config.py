@@ -57,12 +57,12 @@ class SACConfig:
     noise_q: float = 0.0
     noise_qdot: float = 0.0
     randomise_delay_ms: float = 0.0
-    eval_every: int = 1500
+    eval_every: int = 750
     eval_q2_0: list[float] = field(default_factory=lambda: list(INITIAL_ANGLES))
     checkpoint_every: int = 5000
     max_wall_s: float | None = 1740.0
     curve_window: int = 10
-    seed: int = 0
+    seed: int = 1
     #: both cores: the environments step in processes of their own, in parallel, while the gradient steps
     #: run on one torch thread (a second thread gains 1.2x alone and loses 4x when anything else runs)
     threads: int = 1
@@ -143,7 +143,7 @@ PAPER_SETTINGS = {
 PRESETS: dict[str, dict[str, Any]] = {
     "sac": {},
     "sac-paper": {"reward": "paper", "net_arch": [256, 256, 256, 256], "total_timesteps": 97_500,
-                  "learning_starts": 100, "q2_0_range": None, "q2_0": 0.1},
+                  "learning_starts": 100, "q2_0_range": None, "q2_0": 0.1, "seed": 0, "eval_every": 1500},
     # domain randomisation (the paper's future work): the nominal policy trained on under randomised
     # masses, cable length, sensor noise and actuation delay
     "sac-dr": {"randomise_mass": 0.15, "randomise_cable": 0.15, "noise_q": 0.005, "noise_qdot": 0.05,

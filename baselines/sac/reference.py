@@ -26,7 +26,7 @@ class SACReference:
     """
 
     registry_name = "sac"
-    label = "SAC, energy-shaped reward (ours: the paper's term + the swing's amplitude rise - task-1 error)"
+    label = "SAC, ours: the paper's reward + amplitude rise - task-1 error"
     #: the shipped policy of this reference
     default_policy = DEFAULT_POLICY
     #: the training curve of the shipped policy (an instance points at its own policy's)
@@ -56,7 +56,7 @@ class SACPaperReference(SACReference):
     we chose)."""
 
     registry_name = "sac-paper"
-    label = "SAC in the paper's setting: reward exp(-5|q2-1|), 4 x 256 networks, observation [q, qdot]"
+    label = "the paper's SAC setting: exp(-5|q2-1|), 4x256 nets, [q, qdot]"
     default_policy = SAC_PAPER_DIR / "policy.zip"
     training_curve = SAC_PAPER_DIR / "reward_curve.csv"
 
@@ -66,6 +66,6 @@ class SACRandomisedReference(SACReference):
     actuation delay: the paper's future work); ``models/sac-dr``."""
 
     registry_name = "sac-dr"
-    label = "SAC under domain randomisation (masses, cable, sensor noise, delay): the paper's future work"
+    label = "SAC under domain randomisation (the paper's future work)"
     default_policy = SAC_DR_DIR / "policy.zip"
     training_curve = SAC_DR_DIR / "reward_curve.csv"

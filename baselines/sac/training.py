@@ -461,6 +461,11 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
         mon.last_eval = timesteps
         write_csv(run_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
         peaks = ", ".join(f"{r['q2_0']:+.2f}: {r['peak_q2_rad']:.3f}" for r in results)
+        if config.init_policy is not None and int(getattr(model, "_n_updates", 0)) == 0:
+            # the policy this run started from, not yet trained here: recorded, never selected
+            bar.write(f"eval at step {timesteps}, episode {mon.episodes}: peak |q2| from {peaks} (score {score:.3f}: "
+                      "the initial policy, before this run's first gradient step: not a candidate)")
+            return
         if score > mon.best_score:
             mon.best_score = score
             mon.best = {"timesteps": timesteps, "episodes": mon.episodes, "score": score, "eval": results}

@@ -119,8 +119,11 @@ def _summary(result: SweepResult) -> None:
     from workbench.report import fmt
 
     _, per_family, total = result.scores()
+    swing = result.swing_scores()
     fams = [f.name for f in result.families]
-    print(f"{'reference':<14} {'score':>6}  " + " ".join(f"{f[:12]:>12}" for f in fams))
+    print(f"{'reference':<14} {'score':>6} {'swing':>6}  " + " ".join(f"{f[:12]:>12}" for f in fams))
     for ref in sorted(result.references, key=lambda r: -total.get(r, -1.0)):
-        print(f"{ref:<14} {fmt(total.get(ref)):>6}  "
+        print(f"{ref:<14} {fmt(total.get(ref)):>6} {fmt(swing.get(ref)):>6}  "
               + " ".join(f"{fmt(per_family.get(ref, {}).get(f)):>12}" for f in fams))
+    print("(score: the swing reached the fraction of its nominal peak, task 1 kept its goals and nothing diverged; "
+          "swing: the same without task 1)")

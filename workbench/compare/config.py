@@ -9,7 +9,7 @@ from workbench.errors import UsageError
 from workbench.paper import FILMSTRIP_TIMES, INITIAL_ANGLES
 from workbench.scenario import Scenario
 
-DEFAULT_REFERENCES = ("sac", "energy", "trajopt")
+DEFAULT_REFERENCES = ("sac", "sac-paper", "sac-dr", "energy", "trajopt", "trajopt-lqr")
 
 #: default wall-clock limit of an episode: STARTUP + PER_SIM x duration.  The shipped references run at
 #: 1-15x real time, so 10 s per simulated second leaves room for a far slower or oversubscribed machine;

@@ -76,18 +76,19 @@ def scores_page(result: SweepResult) -> Figure:
     refs = sorted(result.references, key=lambda r: -total.get(r, -1.0))
     base_q2 = result.settings.get("base_scenario", {}).get("q2_0")
     nominal = {r.reference: r.peak for r in result.rows if r.family == NOMINAL and r.level == base_q2}
-    header = ["reference", "robustness\nscore", *[f.replace("_", "\n", 1) for f in fams],
+    swing = result.swing_scores()
+    header = ["reference", "robustness\nscore", "swing-up\nalone", *[f.replace("_", "\n", 1) for f in fams],
               f"nominal peak\n|q2| [rad]\nq2(0) = {base_q2:g}" if base_q2 is not None else "nominal peak\n[rad]"]
     rows, best = [], {}
     for ref in refs:
-        rows.append([ref, fmt(total.get(ref)), *[fmt(per_family.get(ref, {}).get(f)) for f in fams],
-                     fmt(nominal.get(ref))])
+        rows.append([ref, fmt(total.get(ref)), fmt(swing.get(ref)),
+                     *[fmt(per_family.get(ref, {}).get(f)) for f in fams], fmt(nominal.get(ref))])
     for j in range(1, len(header) - 1):  # the best of each score column, bold
         vals = [float(r[j]) if r[j] != "n/a" else -1.0 for r in rows]
         if vals:
             top = max(vals)
             best[j] = {i for i, v in enumerate(vals) if v == top and v >= 0}
-    widths = [1.6, 1.0] + [1.0] * len(fams) + [1.1]
+    widths = [1.6, 1.0, 1.0] + [1.0] * len(fams) + [1.1]
     h = min(0.40, 0.045 * (len(rows) + 3.5))
     top = 0.865
     ax = fig.add_axes((0.03, top - h, 0.94, h))

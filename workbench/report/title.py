@@ -68,7 +68,7 @@ def title_page(result: CompareResult) -> Figure:
         ran.append(f"{r.name:<14} {r.target or r.spec}")
         if r.label:
             ran += textwrap.wrap(r.label, 62, initial_indent=" " * 15, subsequent_indent=" " * 15)
-        ran.append(f"{'':<14} {('rate ' + fmt(r.rate_hz) + ' Hz') if r.rate_hz else 'every 1 kHz step'}"
+        ran.append(f"{'':<14} {('rate ' + fmt(r.rate_hz) + ' Hz') if r.rate_hz else 'called at the rate it sets when constructed'}"
                    + (f"; NOT LOADED: {r.error}" if r.error else ""))
     setup = ["PLANT, CONTROLLER, LIMITS", *_setup_lines(result.settings, base)]
     setup += textwrap.wrap(f"thrust         {thrust_basis(result)}", 80, subsequent_indent=" " * 15)
@@ -99,7 +99,12 @@ def title_page(result: CompareResult) -> Figure:
     prov.append("")
     prov.append("PACKAGES")
     prov += [f"{k:<18} {v}" for k, v in p["packages"].items()]
-    fig.text(0.03, 0.87, "\n".join(ran), family=MONO, fontsize=7.6, va="top", linespacing=1.45)
-    fig.text(0.03, 0.40, "\n".join(setup), family=MONO, fontsize=7.6, va="top", linespacing=1.45)
-    fig.text(0.56, 0.87, "\n".join(prov), family=MONO, fontsize=7.6, va="top", linespacing=1.45)
+    line = 7.6 * 1.45 / 72.0 / fig.get_figheight()  # one text line, as a fraction of the page's height
+    left, right = ran, prov
+    if 0.87 - line * (len(ran) + 1) < 0.06 + line * len(setup):  # many references: setup under the provenance
+        right = [*prov, "", *setup]
+    else:
+        left = [*ran, *setup]
+    fig.text(0.03, 0.87, "\n".join(left), family=MONO, fontsize=7.6, va="top", linespacing=1.45)
+    fig.text(0.56, 0.87, "\n".join(right), family=MONO, fontsize=7.6, va="top", linespacing=1.45)
     return fig

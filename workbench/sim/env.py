@@ -55,6 +55,7 @@ from workbench.control.factory import make_controller
 from workbench.errors import UsageError
 from workbench.plant.equilibrium import consistent_configuration, hanging_equilibrium
 from workbench.plant.model import NV, Q2, Plant, PlatformLimits
+from workbench.plant.perturbation import scale_cable
 from workbench.references.protocol import ElbowSample
 from workbench.references.shaping import FastReferenceLimiter, ReferenceShaper
 from workbench.scenario import Scenario
@@ -167,8 +168,6 @@ class SwingUpEnv(gym.Env):
         self.plant = Plant.load(platform_limits=PlatformLimits(sc.platform_force_N, sc.platform_torque_Nm))
         m = self.plant.model
         self._nominal = {k: getattr(m, k).copy() for k in ("body_mass", "body_inertia", "body_pos", "body_ipos")}
-        self._cable = m.body("cable").id
-        self._platform = m.body("platform").id
         self._build_controller()
         self.dt = self.plant.dt
         self.hold_steps = max(1, int(round(1.0 / (self.agent_rate_hz * self.dt))))
@@ -227,12 +226,7 @@ class SwingUpEnv(gym.Env):
             drawn["mass_scale_min"], drawn["mass_scale_max"] = float(scale[1:].min()), float(scale[1:].max())
         if r.cable > 0.0:
             s = float(rng.uniform(1.0 - r.cable, 1.0 + r.cable))
-            c, p = self._cable, self._platform
-            m.body_pos[p] = self._nominal["body_pos"][p] * s
-            m.body_ipos[c] = self._nominal["body_ipos"][c] * s
-            inertia = m.body_inertia[c].copy()
-            inertia[:2] *= s * s  # rod about its centre: m L^2 / 12
-            m.body_inertia[c] = inertia
+            scale_cable(m, s)  # on the nominal arrays restored above
             drawn["cable_scale"] = s
         mujoco.mj_setConst(m, self.plant.data)
         self._build_controller()

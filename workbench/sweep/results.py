@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -134,6 +134,22 @@ def robustness_scores(per_family: Mapping[str, Mapping[str, float]]) -> dict[str
     return {ref: sum(fams.values()) / len(fams) for ref, fams in per_family.items() if fams}
 
 
+def swing_succeeded(row: SweepRow, fraction: float) -> bool:
+    """The swing-up part of the rule alone: finished ``ok`` and reached ``fraction`` of the nominal peak
+    (task 1 not judged)."""
+    nominal = _num(row.nominal_peak_rad)
+    return (row.status == "ok" and math.isfinite(nominal) and nominal > 0 and math.isfinite(row.peak)
+            and row.peak >= fraction * nominal)
+
+
+def swing_scores(rows: Sequence[SweepRow], fraction: float) -> dict[str, float]:
+    """The robustness score with the swing-up part of the rule alone (:func:`swing_succeeded`): what a
+    reference swings up through, where the full score also asks task 1 to keep its goals (which a
+    model mismatch breaks first: the controller keeps the nominal model)."""
+    judged = [replace(r, success=swing_succeeded(r, fraction)) for r in rows]
+    return scores(judged)[2]
+
+
 def scores(rows: Sequence[SweepRow]) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]],
                                                dict[str, float]]:
     """The success ratios, the family scores and the robustness scores of ``rows``."""
@@ -200,6 +216,10 @@ class SweepResult:
         """Success ratios, family scores and robustness scores (:func:`scores`)."""
         return scores(self.rows)
 
+    def swing_scores(self) -> dict[str, float]:
+        """The scores of the swing-up part of the rule alone (:func:`swing_scores`)."""
+        return swing_scores(self.rows, float(self.settings.get("success_fraction", DEFAULT_SUCCESS_FRACTION)))
+
     def to_json(self) -> dict[str, Any]:
         """The ``sweep.json`` object (NaN written as ``null`` by the caller's sanitising)."""
         ratios, per_family, total = self.scores()
@@ -210,6 +230,7 @@ class SweepResult:
             "references": list(self.references),
             "skipped_references": dict(self.skipped),
             "scores": total,
+            "swing_scores": self.swing_scores(),
             "family_scores": per_family,
             "success": ratios,
             "episodes": [r.to_dict() for r in self.rows],
