@@ -9,23 +9,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from workbench.cli.common import finite_float
+from workbench.cli.common import finite_float, int_range
 from workbench.scenario import MODES
 
 ALGORITHMS = ("sac",)
-
-
-def _int_range(lo: int, hi: int, what: str):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: {lo} to {hi} {what})") from None
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [{lo}, {hi}] {what}")
-        return value
-
-    return parse
 
 
 def _layers(text: str) -> list[int]:
@@ -106,7 +93,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--task1-weight", type=finite_float(0.0, 1000.0, ""), default=None,
                    help="weight of the task-1 error (over its goal) in the energy reward "
                    f"(default {D.task1_weight:g}; 0: none)")
-    p.add_argument("--steps", type=_int_range(1, 10_000_000, "agent steps"), default=None,
+    p.add_argument("--steps", type=int_range(1, 10_000_000, "agent steps"), default=None,
                    help=f"total agent steps (default {D.total_timesteps}; "
                    "with --resume: the checkpoint's total unless given)")
     p.add_argument("--agent-rate", type=finite_float(0.5, 1000.0, "Hz"), default=None,
@@ -117,15 +104,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"discount (default {D.gamma:g})")
     p.add_argument("--learning-rate", type=finite_float(1e-6, 1e-1, ""), default=None,
                    help=f"(default {D.learning_rate:g})")
-    p.add_argument("--batch-size", type=_int_range(1, 65536, ""), default=None,
+    p.add_argument("--batch-size", type=int_range(1, 65536, ""), default=None,
                    help=f"(default {D.batch_size})")
-    p.add_argument("--buffer-size", type=_int_range(1, 10_000_000, "transitions"), default=None,
+    p.add_argument("--buffer-size", type=int_range(1, 10_000_000, "transitions"), default=None,
                    help=f"replay buffer (default {D.buffer_size})")
-    p.add_argument("--learning-starts", type=_int_range(0, 10_000_000, "steps"), default=None,
+    p.add_argument("--learning-starts", type=int_range(0, 10_000_000, "steps"), default=None,
                    help=f"random-action steps before learning (default {D.learning_starts})")
-    p.add_argument("--train-freq", type=_int_range(1, 10_000, "steps"), default=None,
+    p.add_argument("--train-freq", type=int_range(1, 10_000, "steps"), default=None,
                    help=f"environment steps (of all environments at once) between updates (default {D.train_freq})")
-    p.add_argument("--gradient-steps", type=_int_range(1, 10_000, ""), default=None,
+    p.add_argument("--gradient-steps", type=int_range(1, 10_000, ""), default=None,
                    help=f"gradient steps per update (default {D.gradient_steps})")
     p.add_argument("--q2-0", type=finite_float(-1.5, 1.5, "rad"), default=None, metavar="RAD",
                    help=f"initial swing angle when --q2-0-range is none (default {D.q2_0:g})")
@@ -137,9 +124,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=MODES, default=None, help=f"swing axis (default {D.mode})")
     p.add_argument("--eval-q2-0", type=_angles, default=None, metavar="A,B,...",
                    help=f"initial angles of the periodic deterministic evaluation (default {listed(D.eval_q2_0)})")
-    p.add_argument("--eval-every", type=_int_range(1, 10_000_000, "steps"), default=None,
+    p.add_argument("--eval-every", type=int_range(1, 10_000_000, "steps"), default=None,
                    help=f"evaluate every N agent steps; the best policy is kept (default {D.eval_every})")
-    p.add_argument("--checkpoint-every", type=_int_range(1, 10_000_000, "steps"), default=None,
+    p.add_argument("--checkpoint-every", type=int_range(1, 10_000_000, "steps"), default=None,
                    help=f"checkpoint every N agent steps (default {D.checkpoint_every})")
     p.add_argument("--max-wall", type=finite_float(1.0, 1e7, "s"), default=None, metavar="S",
                    help="stop after S seconds of wall time (summed over resumed sessions), then evaluate and save "
@@ -156,10 +143,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="domain randomisation: actuation delay drawn per episode from [0, MS] ms")
     p.add_argument("--init-policy", default=None, metavar="POLICY.zip",
                    help="start from this policy's weights (relative paths: the project's)")
-    p.add_argument("--seed", type=_int_range(0, 2**31 - 1, ""), default=None, help=f"(default {D.seed})")
-    p.add_argument("--threads", type=_int_range(1, 256, ""), default=None,
+    p.add_argument("--seed", type=int_range(0, 2**31 - 1, ""), default=None, help=f"(default {D.seed})")
+    p.add_argument("--threads", type=int_range(1, 256, ""), default=None,
                    help=f"torch threads of the gradient steps (default {D.threads})")
-    p.add_argument("--n-envs", type=_int_range(1, 64, "environments"), default=None,
+    p.add_argument("--n-envs", type=int_range(1, 64, "environments"), default=None,
                    help=f"environments stepped in parallel, each in its own process when more than one "
                    f"(default {D.n_envs})")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",

@@ -27,6 +27,21 @@ def finite_float(lo: float, hi: float, unit: str, allow_inf: bool = False):
     return parse
 
 
+def int_range(lo: int, hi: int, unit: str):
+    """argparse type: an integer in ``[lo, hi]``; the error names the value and the range."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: {lo} to {hi} {unit})") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [{lo}, {hi}] {unit}")
+        return value
+
+    return parse
+
+
 def path_arg(what: str = "path"):
     """argparse type: a non-empty path (``Path("")`` would silently be the current folder)."""
 

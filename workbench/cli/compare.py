@@ -8,22 +8,15 @@ import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from workbench.cli.common import add_scenario_args, finite_float, path_arg, scenario_from_args
+from workbench.cli.common import add_scenario_args, finite_float, int_range, path_arg, scenario_from_args
 from workbench.paper import INITIAL_ANGLES, PAPER_AMPLITUDE
 
 if TYPE_CHECKING:
     from workbench.compare import CompareResult
 
 
-def positive_jobs(text: str) -> int:
-    """argparse type of ``--jobs``: an integer from 1 to 64."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: 1 to 64 processes)") from None
-    if not 1 <= value <= 64:
-        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [1, 64] processes")
-    return value
+#: argparse type of ``--jobs``: an integer from 1 to 64
+positive_jobs = int_range(1, 64, "processes")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -7,21 +7,11 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from workbench.cli.common import finite_float, path_arg, scenario_from_args
+from workbench.cli.common import finite_float, int_range, path_arg, scenario_from_args
 from workbench.scenario import LIMIT_PROFILES, MODES
 
 if TYPE_CHECKING:
     from workbench.sweep.results import SweepResult
-
-
-def _workers(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: 1 to 256 processes)") from None
-    if not 1 <= value <= 256:
-        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [1, 256] processes")
-    return value
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -67,7 +57,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="send the episodes to this Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: a local "
                    "cluster of --workers processes)")
-    p.add_argument("--workers", type=_workers, metavar="N",
+    p.add_argument("--workers", type=int_range(1, 256, "processes"), metavar="N",
                    help="worker processes of the local cluster, one thread each (default: the usable CPUs)")
     p.add_argument("--connect-timeout", type=finite_float(0.1, 3600, "s"), default=DEFAULT_CONNECT_TIMEOUT_S,
                    metavar="S", help=f"how long to wait for --scheduler and its first worker (default "

@@ -101,7 +101,14 @@ def metrics_csv(metrics: Iterable[EpisodeMetrics], robustness: Mapping[str, floa
     rows = [sanitise(m.flat()) for m in metrics]
     if robustness is not None:
         rows = with_robustness(rows, robustness)
-    keys: list[str] = []
+    return csv_table(rows)
+
+
+def csv_table(rows: Iterable[Mapping[str, Any]], first: Iterable[str] = ()) -> str:
+    """``rows`` (sanitised dicts) as CSV: the columns ``first``, then every other key in order of appearance;
+    ``None`` (a NaN, a missing key) as an empty cell."""
+    rows = list(rows)
+    keys: list[str] = list(first)
     for r in rows:
         keys.extend(k for k in r if k not in keys)
     buf = io.StringIO()

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
@@ -57,17 +58,26 @@ def build_pages(result: CompareResult) -> list[Figure]:
     return pages
 
 
-def build_report(result: CompareResult, path: str | Path) -> int:
-    """Write the PDF at ``path`` atomically; returns the number of pages."""
+def write_pdf(path: str | Path, pages: Iterable[Figure], title: str, subject: str, provenance: Any) -> int:
+    """Write ``pages`` as a PDF at ``path`` atomically, each with the provenance footer; returns the page count.
+
+    ``provenance``: what the footer reads (anything with a ``provenance`` dict: a comparison's or a
+    sweep's result).
+    """
     import datetime as dt
 
     with atomic_path(path) as tmp:
-        with PdfPages(tmp, metadata={"Title": "Swing-up comparison", "Author": "swing-up workbench",
-                                     "Subject": ", ".join(r.name for r in result.references),
+        with PdfPages(tmp, metadata={"Title": title, "Author": "swing-up workbench", "Subject": subject,
                                      "CreationDate": dt.datetime.now(dt.UTC)}) as pdf:
             n = 0
-            for fig in build_pages(result):
+            for fig in pages:
                 n += 1
-                footer(fig, result, n)
+                footer(fig, provenance, n)
                 pdf.savefig(fig)
     return n
+
+
+def build_report(result: CompareResult, path: str | Path) -> int:
+    """Write the PDF at ``path`` atomically; returns the number of pages."""
+    return write_pdf(path, build_pages(result), "Swing-up comparison", ", ".join(r.name for r in result.references),
+                     result)

@@ -89,7 +89,8 @@ def new_page(title: str, subtitle: str = "") -> Figure:
     return fig
 
 
-def footer(fig: Figure, result: CompareResult, page: int) -> None:
+def footer(fig: Figure, result: Any, page: int) -> None:
+    """The page's footer: version, commit and date of ``result.provenance`` (a comparison's or a sweep's)."""
     p = result.provenance
     fig.text(0.03, 0.012, f"swing-up workbench {p.get('project_version', '')} · commit "
              f"{str(p.get('git_commit', ''))[:10]} · {p.get('date_utc', '')}", fontsize=6.5, color="0.45")

@@ -17,13 +17,10 @@ from __future__ import annotations
 import math
 import textwrap
 from pathlib import Path
-from typing import Any
 
-from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from workbench.io import atomic_path
 from workbench.report.format import MONO, PALETTE, fmt, new_page, tidy
 from workbench.report.tables import draw_table
 from workbench.sweep.results import NOMINAL, FamilyInfo, SweepResult, peak_stats
@@ -36,13 +33,6 @@ PEAK_TITLE = "Robustness curves: peak |q2|"
 def colours(result: SweepResult) -> dict[str, str]:
     """One colour per reference, in the sweep's order."""
     return {name: PALETTE[i % len(PALETTE)] for i, name in enumerate(result.references)}
-
-
-def footer(fig: Figure, result: SweepResult, page: int) -> None:
-    p = result.provenance
-    fig.text(0.03, 0.012, f"swing-up workbench {p.get('project_version', '')} · commit "
-             f"{str(p.get('git_commit', ''))[:10]} · {p.get('date_utc', '')}", fontsize=6.5, color="0.45")
-    fig.text(0.97, 0.012, f"page {page}", fontsize=6.5, color="0.45", ha="right")
 
 
 def _why_kind(why: str) -> str:
@@ -201,15 +191,6 @@ def page_titles() -> list[str]:
 
 def build_sweep_report(result: SweepResult, path: str | Path) -> int:
     """Write ``sweep.pdf`` at ``path`` atomically; returns the number of pages."""
-    import datetime as dt
+    from workbench.report.build import write_pdf
 
-    meta: dict[str, Any] = {"Title": "Robustness sweep", "Author": "swing-up workbench",
-                            "Subject": ", ".join(result.references), "CreationDate": dt.datetime.now(dt.UTC)}
-    with atomic_path(path) as tmp:
-        with PdfPages(tmp, metadata=meta) as pdf:
-            n = 0
-            for fig in sweep_pages(result):
-                n += 1
-                footer(fig, result, n)
-                pdf.savefig(fig)
-    return n
+    return write_pdf(path, sweep_pages(result), "Robustness sweep", ", ".join(result.references), result)

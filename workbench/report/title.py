@@ -68,8 +68,8 @@ def title_page(result: CompareResult) -> Figure:
         ran.append(f"{r.name:<14} {r.target or r.spec}")
         if r.label:
             ran += textwrap.wrap(r.label, 62, initial_indent=" " * 15, subsequent_indent=" " * 15)
-        ran.append(f"{'':<14} {('rate ' + fmt(r.rate_hz) + ' Hz') if r.rate_hz else 'called at the rate it sets when constructed'}"
-                   + (f"; NOT LOADED: {r.error}" if r.error else ""))
+        rate = f"rate {fmt(r.rate_hz)} Hz" if r.rate_hz else "called at the rate it sets when constructed"
+        ran.append(f"{'':<14} {rate}" + (f"; NOT LOADED: {r.error}" if r.error else ""))
     setup = ["PLANT, CONTROLLER, LIMITS", *_setup_lines(result.settings, base)]
     setup += textwrap.wrap(f"thrust         {thrust_basis(result)}", 80, subsequent_indent=" " * 15)
     setup += [

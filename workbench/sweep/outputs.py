@@ -13,12 +13,10 @@ The PDF and the CSV are written first and ``sweep.json`` (the index a comparison
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 
 from workbench.analysis.metrics import flatten
-from workbench.compare.outputs import sanitise
+from workbench.compare.outputs import csv_table, sanitise
 from workbench.io import atomic_write_text, check_output_dir, check_output_file, dumps
 from workbench.sweep.results import SweepResult
 
@@ -40,15 +38,7 @@ def sweep_csv(result: SweepResult) -> str:
                 "success": int(r.success), "why": r.why, "nominal_peak_rad": r.nominal_peak_rad,
                 "cached": int(r.cached), "key": r.key}
         rows.append(sanitise({**head, **flatten(r.metrics)}))
-    keys: list[str] = list(ROW_COLUMNS)
-    for row in rows:
-        keys.extend(k for k in row if k not in keys)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for row in rows:
-        w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in keys})
-    return buf.getvalue()
+    return csv_table(rows, ROW_COLUMNS)
 
 
 def write_outputs(result: SweepResult, out: Path, json_path: Path | None = None) -> list[Path]:
