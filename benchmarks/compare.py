@@ -84,12 +84,15 @@ def _python(code: str, env: dict[str, str] | None = None, timeout: float = 900) 
     return wall, p.stdout
 
 
-def _command(args: list[str], env: dict[str, str] | None = None, timeout: float = 900) -> float:
+def _command(args: list[str], env: dict[str, str] | None = None, timeout: float = 900,
+             expect: Path | None = None) -> float:
+    """Wall time [s] of a command; it must exit 0 (or 1, an episode not ok, when it wrote ``expect``)."""
     t0 = time.perf_counter()
     p = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
                        env={**os.environ, **(env or {})})
     wall = time.perf_counter() - t0
-    if p.returncode not in (0, 1):  # 1: an episode not ok (still a full run)
+    ran = p.returncode == 0 or (p.returncode == 1 and expect is not None and expect.is_file())
+    if not ran:
         raise RuntimeError(f"{' '.join(args)} failed ({p.returncode}): {p.stderr.strip().splitlines()[-1:]}")
     return wall
 
@@ -284,11 +287,13 @@ def trace_io(traces: list[Path], tmp: Path) -> dict[str, Any]:
 def end_to_end_s(fresh: bool) -> dict[str, float]:
     out: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="bench-cli-") as tmp:
-        out["warm"] = _command(["workbench", "compare", "--out", str(Path(tmp) / "warm")])
+        warm = Path(tmp) / "warm"
+        out["warm"] = _command(["workbench", "compare", "--out", str(warm)], expect=warm / "metrics.json")
         if fresh:
+            fresh_out = Path(tmp) / "fresh"
             with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
-                out["fresh"] = _command(["workbench", "compare", "--out", str(Path(tmp) / "fresh")],
-                                        env={"NUMBA_CACHE_DIR": cache})
+                out["fresh"] = _command(["workbench", "compare", "--out", str(fresh_out)],
+                                        env={"NUMBA_CACHE_DIR": cache}, expect=fresh_out / "metrics.json")
     return out
 
 

@@ -19,7 +19,8 @@ reported, minima in the JSON), so machine contention affects both sides of each 
   compiled loops at one state -- and ``rest`` (the difference: the kernel's dispatch from
   Python, the output object, ``ClosedLoop.step``, and the extra conditioning iterations of a
   moving state); ``kernel_call_in_loop_us`` / ``compute_ctrl_in_loop_us`` are the kernel call
-  and the whole controller call timed inside a running loop.  ``clear_split_us`` splits the
+  (as the loop makes it: the compiled entry point, without numba's dispatch) and the whole
+  controller call timed inside a running loop.  ``clear_split_us`` splits the
   clear step alike (MuJoCo queries through :class:`Plant`, ``np.linalg`` calls, the rest).
 
 Usage: ``python benchmarks/step.py [--json FILE] [--steps N] [--repeats R] [--episode-s S]``.
@@ -161,21 +162,22 @@ def fast_kernel_parts(ctrl: FastHierarchicalController, d: mujoco.MjData, cmd: T
 
 def kernel_in_loop_us(plant: Plant, ctrl: FastHierarchicalController, q0: np.ndarray, n: int,
                       cmd: TaskReference) -> tuple[float, float]:
-    """Median per-step time of the kernel call from Python (dispatch included) and of
-    ``compute_ctrl`` in a running closed loop (``mj_step1`` -> timed call -> ``mj_step2``)."""
+    """Median per-step time of the kernel call from Python as the closed loop makes it
+    (:meth:`~FastHierarchicalController.kernel_call`'s function, the compiled entry point: its
+    arguments' unboxing included) and of ``compute_ctrl`` in a running closed loop
+    (``mj_step1`` -> timed call -> ``mj_step2``)."""
     m, d = plant.model, plant.data
     loop = ClosedLoop(plant, ctrl)
     loop.reset(q0)
-    ctrl.compute(d, cmd)  # views and parameters in place
-    args, ctl = ctrl._views.args, d.ctrl
+    ctl = d.ctrl
     out, pc = np.empty(O_LEN), time.perf_counter
+    call, args, _ = ctrl.kernel_call(d, cmd, out, ctl)  # views and parameters in place
     kernel, whole = [], []
     for k in range(n):
         mujoco.mj_step1(m, d)
         if k % 2:
             t0 = pc()
-            control(*args, cmd.q, cmd.qd, cmd.qdd, ctrl._params, ctrl._topo, ctrl._W2, ctrl._W6, ctrl._WV,
-                    ctrl._warm, out, ctl)
+            call(*args)
             kernel.append(pc() - t0)
         else:
             t0 = pc()

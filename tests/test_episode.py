@@ -67,6 +67,17 @@ def test_period_matches_linearisation(episode: Episode) -> None:
     assert t_lin > 2 * math.pi * math.sqrt(l_com / 9.81)
 
 
+def test_linearisation_is_python_controls_state_space(episode: Episode) -> None:
+    """The modes come from numpy without importing python-control; they are its damp() of the same A, B."""
+    import control
+
+    lin = linearise(episode)
+    assert np.array_equal(lin.sys.A, lin.A) and np.array_equal(lin.sys.B, lin.B)
+    assert lin.sys.input_labels == ["q5_ref", "q7_ref"] and lin.sys.nstates == 20
+    for ours, theirs in zip(lin.damp(), control.damp(lin.sys, doprint=False), strict=True):
+        assert np.array_equal(ours, theirs)
+
+
 def test_measured_period_of_a_sine() -> None:
     t = np.linspace(0, 10, 10001)
     assert measured_period(t, np.sin(2 * math.pi * t / 2.5 + 0.3)) == pytest.approx(2.5, rel=1e-6)

@@ -186,6 +186,63 @@ def test_compute_ctrl_writes_controls_only_when_accepted(plant: Plant) -> None:
             assert np.all(ctrl == 7.0)
 
 
+def test_prepared_kernel_call_equals_the_dispatched_call_bit_for_bit(plant: Plant) -> None:
+    """compute_ctrl calls the kernel's compiled entry point (no numba dispatch) on arguments it keeps
+    while the same arrays come back: along a moving closed loop -- the same command, a new one each
+    step, another MjData, a setting changed -- every output and the controls equal the dispatched
+    call's, bit for bit."""
+    from workbench.control.kernels.hierarchy import control
+
+    a, b = FastHierarchicalController(plant), FastHierarchicalController(plant)
+    m = plant.model
+    d, other = mujoco.MjData(m), mujoco.MjData(m)
+    ep = Episode(Scenario(q2_0=0.3, duration_s=1.0), plant, a)
+    for data in (d, other):
+        data.qpos[:] = ep.initial_state()
+        mujoco.mj_forward(m, data)
+    a.reset(), b.reset()
+    held = TaskReference.elbows(0.2, -0.2)
+    ctrl_a, ctrl_b = np.zeros(NV), np.zeros(NV)
+    for k in range(400):
+        data = other if 150 <= k < 200 else d
+        ref = held if k % 100 < 50 else TaskReference.elbows(0.2 + 1e-3 * k, -0.2, 0.1, 0.0, 0.5, 0.0)
+        if k == 300:
+            a.mode = b.mode = "paper"
+        mujoco.mj_step1(m, data)
+        out_a = a.compute_ctrl(data, ref, ctrl_a)
+        out_b = np.empty(len(out_a.buf))
+        _, args, _ = b.kernel_call(data, ref, out_b, ctrl_b)
+        status, cond, bound = control(*args)  # through numba's dispatcher
+        assert status == 0 and bound <= b.cond_limit, k
+        assert np.array_equal(out_a.buf, out_b) and out_a.cond == cond and np.array_equal(ctrl_a, ctrl_b), k
+        data.ctrl[:] = ctrl_a
+        mujoco.mj_step2(m, data)
+    assert a._call[5] is not control  # the entry point, not the dispatcher
+
+
+def test_a_stepped_controller_pickles_and_goes_on_alike(plant: Plant) -> None:
+    """The prepared calls (numba's entry points do not pickle) are left out and found again."""
+    import pickle
+
+    fast = FastHierarchicalController(plant)
+    q, qdot = random_state(plant, fast, seed=75)
+    d = _data(plant, q, qdot)
+    ref = TaskReference.elbows(0.1, -0.3)
+    fast.compute(d, ref)
+    twin = pickle.loads(pickle.dumps(fast))
+    a, b = fast.compute(d, ref), twin.compute(d, ref)
+    assert np.array_equal(a.buf, b.buf) and a.cond == b.cond
+
+
+def test_a_model_of_another_width_is_refused(plant: Plant, monkeypatch) -> None:
+    """The kernels are compiled for nv = NV (the buffer layout's width)."""
+    import workbench.control.compiled as compiled
+
+    monkeypatch.setattr(compiled, "NV", NV + 1)
+    with pytest.raises(ValueError, match="nv"):
+        FastHierarchicalController(plant)
+
+
 def test_make_controller_default_is_fast(plant: Plant) -> None:
     assert type(make_controller(plant)) is FastHierarchicalController
     assert type(make_controller(plant, impl="clear")) is HierarchicalController

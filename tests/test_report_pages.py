@@ -14,7 +14,9 @@ from workbench.analysis.metrics import EpisodeMetrics
 from workbench.compare import CompareConfig, EpisodeOutcome, ReferenceInfo
 from workbench.compare.results import CompareResult, RenderSummary, RunSettings
 from workbench.report import build_pages, page_plan
+from workbench.report.figures import figure_set
 from workbench.report.format import colours, thrust_basis
+from workbench.report.overlays import overlay_page
 from workbench.report.phase import PHASE_TITLE, first_swing, phase_pages, swing_constants, swing_phase
 from workbench.report.tables import THRUST_TABLE, table_pages
 from workbench.report.title import title_page
@@ -155,6 +157,25 @@ def test_the_phase_page_with_only_the_optimum_or_many_references(tmp_path) -> No
     many = [ReferenceInfo(f"r{k}", f"r{k}") for k in range(4)] + [opt]
     crowd = make_result(tmp_path, many, {}, q2_0=(0.1, 0.0, -0.05, 0.2, 0.3))
     assert len(phase_pages(crowd)) == page_plan(crowd).count(PHASE_TITLE) == 4  # 2 x 2 rows, 2 + 3 angles
+
+
+# ----------------------------------------------------------------------------- the drawn lines
+def test_the_drawn_lines_keep_every_peak_of_the_trace(tmp_path) -> None:
+    """Lines are drawn from a few samples a column of their axes (``format.envelope``), none of their peaks lost."""
+    trace = swinging_trace(15.0, 0.3, 0.1)
+    trace.q[7_780, 1] = 0.9  # one sample's spike
+    result = make_result(tmp_path, [ReferenceInfo("law", "law")], {("law", 0): trace}, q2_0=(0.1,), duration=15.0)
+    q2 = result.episodes[0].trace().q[:, 1]
+    overlay = overlay_page(result, 0.1)
+    platform = figure_set(result)[0]
+    drawn = [overlay.axes[0].lines[0], next(ln for ln in platform.axes[0].lines if ln.get_label() == "q2")]
+    for line in drawn:
+        y = np.asarray(line.get_ydata())
+        assert y.max() == q2.max() == 0.9 and y.min() == q2.min()
+        assert len(y) < len(q2) / 4
+        assert np.all(np.diff(np.asarray(line.get_xdata())) > 0)
+    envelope = np.asarray(overlay.axes[2].lines[0].get_ydata())  # |q2| so far: it ends at the peak
+    assert envelope[-1] == np.abs(q2).max()
 
 
 # ----------------------------------------------------------------------------- the thrust

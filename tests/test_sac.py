@@ -2,6 +2,7 @@
 
 import csv
 import hashlib
+import io
 import json
 import os
 import signal
@@ -10,8 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from baselines.sac.actor import Actor, read_state_dict
 from baselines.sac.reference import DEFAULT_POLICY, SACReference
-from baselines.sac.training import CURVE_COLUMNS, EVAL_COLUMNS, SACConfig, evaluate, policy_bytes, train
+from baselines.sac.training import (
+    CURVE_COLUMNS,
+    EVAL_COLUMNS,
+    SACConfig,
+    deployed_actor,
+    evaluate,
+    policy_bytes,
+    train,
+)
 from workbench.analysis.metrics import episode_metrics
 from workbench.cli import main
 from workbench.paper import INITIAL_ANGLES, PAPER_AMPLITUDE
@@ -53,13 +63,18 @@ def test_policy_round_trip(tmp_path: Path, small_model) -> None:
     small_model.save(full)
     assert path.stat().st_size < full.stat().st_size  # no optimiser state
     ref = SACReference(path, rate_hz=RATE)
+    assert isinstance(ref.actor, Actor)  # a plain MLP policy runs in numpy
     loaded = SAC.load(path, device="cpu")
+    deployed = deployed_actor(small_model)
     rng = np.random.default_rng(0)
     for _ in range(20):
         q, qdot = rng.normal(0, 0.5, NV), rng.normal(0, 1.0, NV)
         expected = small_model.predict(observation(q, qdot), deterministic=True)[0]
         assert np.array_equal(loaded.predict(observation(q, qdot), deterministic=True)[0], expected)
-        assert ref(0.0, q, qdot) == (float(expected[0]), float(expected[1]))
+        # torch's float32 arithmetic, summed in another order: equal to float32 rounding
+        np.testing.assert_allclose(ref(0.0, q, qdot), expected, rtol=0, atol=1e-5)
+        # what training evaluates is exactly what the reference runs
+        assert ref(0.0, q, qdot) == tuple(map(float, deployed(observation(q, qdot))))
     # the optimiser still works after saving (the fresh optimisers were swapped back)
     small_model.learn(5, reset_num_timesteps=False)
 
@@ -77,14 +92,105 @@ def test_reference_reproduces_the_environment(tmp_path: Path, small_model) -> No
     m = episode_metrics(trace, sc, "sac")
     assert m.status == "ok"
     assert m.peak_q2_rad == pytest.approx(result["peak_q2_rad"], rel=1e-12)
+    act = deployed_actor(small_model)
     obs, _ = env.reset(options={"q2_0": 0.05})
     k = 0
     while True:
         assert np.array_equal(obs[:NV], trace.q[k].astype(np.float32))
-        obs, _, terminated, truncated, _ = env.step(small_model.predict(obs, deterministic=True)[0])
+        obs, _, terminated, truncated, _ = env.step(act(obs))
         k += env.hold_steps
         if terminated or truncated:
             break
+
+
+# ---------------------------------------------------------------------- the numpy actor
+def test_state_dict_reader_matches_torch_bit_for_bit(small_model) -> None:
+    """baselines.sac.actor.read_state_dict reads torch's zip serialisation: every tensor, bit for bit."""
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(small_model.policy.state_dict(), buf)
+    ours = read_state_dict(buf.getvalue())
+    theirs = small_model.policy.state_dict()
+    assert set(ours) == set(theirs)
+    for key, tensor in theirs.items():
+        expected = tensor.detach().cpu().numpy()
+        assert ours[key].dtype == expected.dtype and ours[key].shape == expected.shape
+        assert np.array_equal(ours[key], expected), key
+    # a strided (transposed) tensor is rebuilt through its strides
+    buf = io.BytesIO()
+    w = small_model.actor.mu.weight.detach()
+    torch.save({"t": w.t()}, buf)
+    assert np.array_equal(read_state_dict(buf.getvalue())["t"], w.numpy().T)
+
+
+def test_state_dict_reader_runs_no_code_from_the_file(tmp_path: Path) -> None:
+    """A pickle naming any global but the state dict's few (here os.system) is refused, not run."""
+    import pickle
+    import zipfile
+
+    from baselines.sac.actor import ArchiveError
+
+    class Evil:
+        def __reduce__(self):
+            return (os.system, (f"touch {tmp_path / 'ran'}",))
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("archive/data.pkl", pickle.dumps({"x": Evil()}, protocol=2))
+    with pytest.raises(ArchiveError, match="system"):
+        read_state_dict(buf.getvalue())
+    assert not (tmp_path / "ran").exists()
+
+
+@pytest.mark.parametrize("name", ["sac", "sac-paper", "sac-dr"])
+def test_numpy_actor_is_the_policys_deterministic_action(name: str) -> None:
+    """Against SB3's predict on the shipped policies: float32 rounding apart; a batch row for row."""
+    from stable_baselines3 import SAC
+
+    path = _shipped_dir(name) / "policy.zip"
+    if not path.is_file():
+        pytest.skip(f"{name} is not shipped")
+    ref = SACReference(path)
+    model = SAC.load(path, device="cpu", custom_objects={"buffer_size": 1, "learning_starts": 0})
+    rng = np.random.default_rng(1)
+    obs = np.stack([observation(rng.normal(0, 0.5, NV), rng.normal(0, 2.0, NV)) for _ in range(200)])
+    expected = model.predict(obs, deterministic=True)[0]
+    got = ref.actor(obs)
+    assert got.dtype == np.float32 and got.shape == expected.shape
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-5)
+    assert np.all(np.abs(got) <= 1.0)
+    np.testing.assert_allclose(np.stack([ref.actor(o) for o in obs[:20]]), got[:20], rtol=0, atol=1e-5)
+
+
+def test_a_policy_the_numpy_actor_cannot_represent_runs_by_sb3(tmp_path: Path) -> None:
+    """Another activation (tanh): run by SB3's predict, exactly."""
+    import torch
+    from stable_baselines3 import SAC
+
+    from baselines.sac.actor import SB3Actor
+
+    env = SwingUpEnv(Scenario(duration_s=0.2), agent_rate_hz=RATE)
+    model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [8], "activation_fn": torch.nn.Tanh}, device="cpu",
+                seed=0)
+    path = tmp_path / "tanh.zip"
+    path.write_bytes(policy_bytes(model))
+    ref = SACReference(path, rate_hz=RATE)
+    assert isinstance(ref.actor, SB3Actor)
+    q, qdot = np.full(NV, 0.1), np.full(NV, -0.2)
+    expected = model.predict(observation(q, qdot), deterministic=True)[0]
+    assert ref(0.0, q, qdot) == (float(expected[0]), float(expected[1]))
+
+
+def test_running_a_shipped_policy_imports_no_torch() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from baselines.sac.reference import SACReference; r = SACReference(); "
+            "r(0.0, np.zeros(10), np.zeros(10)); "
+            "print(sorted(m for m in ('torch', 'stable_baselines3', 'gymnasium') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
 
 
 def test_training_machinery(tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines._archive import zip_defect
+from baselines.sac.actor import Actor, SB3Actor, numpy_actor
 from workbench.errors import ReferenceProtocolError, UsageError
 
 #: the files of a set, in the order they are listed
@@ -119,8 +120,12 @@ def incomparable(meta: Mapping[str, Any], eval_q2_0: list[float], env_config: Ma
     return None
 
 
-def load_policy(path: str | os.PathLike, rate_hz: float | None = None) -> tuple[Any, dict[str, Any], float | None]:
-    """Load and check a SAC policy and the ``metadata.json`` beside it: ``(model, metadata, recorded rate)``.
+def load_policy(path: str | os.PathLike, rate_hz: float | None = None) -> tuple[Actor | SB3Actor, dict[str, Any],
+                                                                               float | None]:
+    """Load and check a SAC policy and the ``metadata.json`` beside it: ``(actor, metadata, recorded rate)``.
+
+    The actor is the policy's deterministic action: read into numpy without torch
+    (:class:`~baselines.sac.actor.Actor`) where the policy is SB3's plain MLP, else run by SB3.
 
     Refused with a one-line :class:`ReferenceProtocolError` naming the file: a missing, truncated
     or corrupt archive, one that is not an SB3 policy, one made for another observation or
@@ -169,24 +174,26 @@ def load_policy(path: str | os.PathLike, rate_hz: float | None = None) -> tuple[
         if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not lo <= rate_hz <= hi:
             raise ReferenceProtocolError(f"rate_hz = {rate_hz!r}: expected a rate in [{lo:g}, {hi:g}] Hz")
     try:
-        from stable_baselines3 import SAC
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            actor: Actor | SB3Actor | None = numpy_actor(zf)
+        if actor is None:  # not a plain MLP policy: SB3 runs it
+            from stable_baselines3 import SAC
 
-        model = SAC.load(io.BytesIO(data), device="cpu", custom_objects={"buffer_size": 1, "learning_starts": 0})
-    except Exception as exc:  # SB3 and torch raise many kinds on a bad archive: one line names it
+            actor = SB3Actor(SAC.load(io.BytesIO(data), device="cpu",
+                                      custom_objects={"buffer_size": 1, "learning_starts": 0}))
+    except Exception as exc:  # SB3, torch and the reader raise many kinds on a bad archive: one line names it
         raise ReferenceProtocolError(f"{where}: cannot be loaded as a SAC policy ({type(exc).__name__}: "
                                      f"{_one_line(exc)})") from None
-    obs_shape, act_shape = tuple(model.observation_space.shape or ()), tuple(model.action_space.shape or ())
+    obs_shape, act_shape = (actor.n_obs,), (actor.n_act,)
     if obs_shape != (2 * NV,) or act_shape != (2,):
         raise ReferenceProtocolError(f"{where}: made for observation shape {obs_shape} and action shape "
                                      f"{act_shape}; this plant's policies take observation ({2 * NV},) [q, qdot] "
                                      "and give action (2,) (q5_ref, q7_ref)")
-    import torch
-
-    bad = [name for name, p in model.policy.named_parameters() if not bool(torch.isfinite(p).all())]
+    bad = actor.finite()
     if bad:
         raise ReferenceProtocolError(f"{where}: non-finite weights in {', '.join(bad[:3])}"
                                      f"{' ...' if len(bad) > 3 else ''}")
-    return model, meta, declared
+    return actor, meta, declared
 
 
 # ---------------------------------------------------------------------- replacing a set

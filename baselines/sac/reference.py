@@ -10,13 +10,17 @@ import numpy as np
 from baselines.sac.policy_set import load_policy
 from workbench.paths import SAC_DIR, SAC_DR_DIR, SAC_PAPER_DIR
 from workbench.scenario import Scenario
-from workbench.sim.env import DEFAULT_AGENT_RATE_HZ, observation
+from workbench.sim.env_config import DEFAULT_AGENT_RATE_HZ
+from workbench.sim.observation import observation
 
 DEFAULT_POLICY = SAC_DIR / "policy.zip"
 
 
 class SACReference:
     """A trained SAC policy as a swing-up reference (deterministic action = the policy's mean).
+
+    The policy runs as a numpy :class:`~baselines.sac.actor.Actor` (no torch in an episode) where it
+    is SB3's plain MLP policy, which is what ``workbench train sac`` writes.
 
     ``policy``: an SB3 SAC zip (default: the shipped ``models/sac/policy.zip``); ``rate_hz``:
     how often it is called, by default the agent rate recorded in the ``metadata.json`` beside
@@ -37,7 +41,7 @@ class SACReference:
         self.path = Path(policy)
         self.training_curve = self.path.with_name("reward_curve.csv")
         # checked on load (archive, spaces, weights, metadata, that the two belong together): one line if not
-        self.model, self.metadata, trained_rate = load_policy(self.path, rate_hz)
+        self.actor, self.metadata, trained_rate = load_policy(self.path, rate_hz)
         self.rate_hz = float(rate_hz if rate_hz is not None else (trained_rate or DEFAULT_AGENT_RATE_HZ))
         self.name = type(self).registry_name
 
@@ -46,7 +50,7 @@ class SACReference:
         return None
 
     def __call__(self, t: float, q: np.ndarray, qdot: np.ndarray) -> tuple[float, float]:
-        action, _ = self.model.predict(observation(q, qdot), deterministic=True)
+        action = self.actor(observation(q, qdot))
         return float(action[0]), float(action[1])
 
 

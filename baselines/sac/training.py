@@ -34,6 +34,7 @@ import signal
 import threading
 import time
 import uuid
+import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -93,11 +94,28 @@ def rollout(env: SwingUpEnv, act: Callable[[np.ndarray], np.ndarray], q2_0: floa
     return {"q2_0": q2_0, "episode_reward": total, "peak_q2_rad": info["peak_q2"], "status": info["status"], **e1}
 
 
-def evaluate(model: Any, env: SwingUpEnv, q2_0s: Sequence[float]) -> list[dict[str, Any]]:
-    """Deterministic episodes of ``model`` (anything with SB3's ``predict``) from each initial angle."""
-    def act(obs: np.ndarray) -> np.ndarray:
-        return model.predict(obs, deterministic=True)[0]
+def deployed_actor(model: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The deterministic action of an SB3 SAC ``model`` as its saved policy will run in an episode.
 
+    The model goes through the policy archive and :func:`~baselines.sac.actor.numpy_actor`, the
+    code path :class:`~baselines.sac.reference.SACReference` loads it by, so an evaluation does
+    exactly what the reference will; a policy that path cannot represent runs by ``predict``.
+    Anything else with SB3's ``predict`` runs by it.
+    """
+    from baselines.sac.actor import numpy_actor
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(policy_bytes(model))) as zf:
+            actor = numpy_actor(zf)
+    except AttributeError:  # not an SB3 SAC model (a test double with predict)
+        actor = None
+    return actor if actor is not None else (lambda obs: model.predict(obs, deterministic=True)[0])
+
+
+def evaluate(model: Any, env: SwingUpEnv, q2_0s: Sequence[float]) -> list[dict[str, Any]]:
+    """Deterministic episodes of ``model`` (an SB3 SAC model, or anything with its ``predict``) from each
+    initial angle, acting as :func:`deployed_actor` does."""
+    act = deployed_actor(model)
     return [rollout(env, act, float(q)) for q in q2_0s]
 
 

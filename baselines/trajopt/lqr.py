@@ -247,6 +247,7 @@ class TrajOptLQR(TrajOpt):
         self._cmd: tuple[float, float, float, float, float, float] | None = None  # r5, r7, v5, v7, a5, a7
         self._node = -1  # the interval whose feedback is held
         self._plan = (0.0, 0.0)  # its acceleration, eq. (3), before the step's bounds
+        self._swing: PlanarSwing | None = None  # the reduced model measure() reads (reset sets it)
 
     def plan_scenario(self, scenario: Scenario) -> Scenario:
         """The scenario whose cached optimum is tracked: the episode's own (a study may plan on another,
@@ -259,7 +260,8 @@ class TrajOptLQR(TrajOpt):
         super().reset(self.plan_scenario(scenario))
         assert self.solution is not None
         self.design = design(self.solution, self.settings, self.weights)
-        self._dt = float(planar_swing().model.opt.timestep)
+        self._swing = planar_swing()  # the sensed swing's model, looked up once (measure runs at 50 Hz)
+        self._dt = float(self._swing.model.opt.timestep)
         accel = float(scenario.accel_limit)
         self._limits = (float(scenario.ref_min), float(scenario.ref_max), float(scenario.rate_limit),
                         accel if math.isfinite(accel) else self.settings.accel_limit)
@@ -271,8 +273,8 @@ class TrajOptLQR(TrajOpt):
     # ------------------------------------------------------------------ feedback
     def measure(self, q: np.ndarray, qdot: np.ndarray) -> tuple[float, float]:
         """``(q2, p2 / m22)`` from the sensed state: ``p2 = M[q2,:] B (qd2, qd5, qd7)``, the reduced nominal model."""
-        assert self.design is not None
-        row = np.array(planar_swing().row(ca.DM([q[Q2], q[Q5], q[Q7]]))).ravel()
+        assert self.design is not None and self._swing is not None
+        row = np.array(self._swing.row(ca.DM([q[Q2], q[Q5], q[Q7]]))).ravel()
         p2 = row[0] * qdot[Q2] + row[1] * qdot[Q5] + row[2] * qdot[Q7]
         return float(q[Q2]), float(p2) / self.design.m22
 

@@ -269,6 +269,9 @@ class Solution:
     X: np.ndarray  # (N+1, 6) states (q2, p2/m22, q5, q7, qd5, qd7)
     A: np.ndarray  # (N, 2) elbow accelerations qdd5, qdd7 [rad/s^2]
     meta: dict[str, Any] = field(default_factory=dict)
+    #: (interval, t, X, A) as Python floats, made by the first :meth:`sample`
+    _nodes: tuple[float, list[float], list[list[float]], list[list[float]]] | None = field(
+        default=None, init=False, repr=False, compare=False)
 
     @property
     def predicted_peak(self) -> float:
@@ -357,17 +360,22 @@ class Solution:
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q, qd, qdd)`` of ``(q5, q7)`` at time ``t``: the piecewise-quadratic reference."""
-        h = float(self.meta["interval_s"])
-        n = len(self.A)
-        if t >= self.t[-1]:
-            return self.X[-1, 2:4].copy(), np.zeros(2), np.zeros(2)
+        nodes = self._nodes
+        if nodes is None:  # the nodes as Python floats, once: this runs at 1 kHz
+            nodes = self._nodes = (float(self.meta["interval_s"]), self.t.tolist(), self.X.tolist(), self.A.tolist())
+        h, t_nodes, X, A = nodes
+        n = len(A)
+        if t >= t_nodes[-1]:
+            return np.array(X[-1][2:4]), np.zeros(2), np.zeros(2)
         # the interval holding t; t = k h sampled at 1 kHz may come out a rounding below k h, which
         # must not select interval k - 1 (its acceleration would leak one step into interval k)
         k = min(max(int(math.floor(t / h + 1e-9)), 0), n - 1)
-        tau = max(t - self.t[k], 0.0)
-        a = self.A[k]
-        q0, v0 = self.X[k, 2:4], self.X[k, 4:6]
-        return q0 + v0 * tau + 0.5 * a * tau * tau, v0 + a * tau, a.copy()
+        tau = max(t - t_nodes[k], 0.0)
+        a5, a7 = A[k]
+        _, _, q5, q7, v5, v7 = X[k]
+        # the same float64 operations, in the same order, as q0 + v0 tau + a tau^2 / 2 on arrays
+        return (np.array([q5 + v5 * tau + 0.5 * a5 * tau * tau, q7 + v7 * tau + 0.5 * a7 * tau * tau]),
+                np.array([v5 + a5 * tau, v7 + a7 * tau]), np.array([a5, a7]))
 
 
 def problem_key(scenario: Scenario, settings: OCPSettings, model_path: Path | None = None) -> str:

@@ -8,12 +8,12 @@ controller holding the tasks, passive axis.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import mujoco
 import numpy as np
 
@@ -24,22 +24,49 @@ from workbench.references.builtins import Hold
 from workbench.scenario import Scenario
 from workbench.sim.runner import Episode
 
+if TYPE_CHECKING:
+    import control
+
 #: length of the small-oscillation run of the report's linearised-analysis page [s]
 ANALYSIS_PERIOD_S = 6.0
 
 
 # --------------------------------------------------------------------------- linearisation
+#: the state names of the linearised closed loop, q1..q10 then qd1..qd10
+STATE_NAMES = [f"q{i}" for i in range(1, NV + 1)] + [f"qd{i}" for i in range(1, NV + 1)]
+
+
 @dataclass
 class Linearisation:
-    """The closed loop linearised about the hanging equilibrium (python-control ``StateSpace``)."""
+    """The closed loop linearised about the hanging equilibrium: ``x_dot = A dx + B dr``.
 
-    sys: control.StateSpace
+    ``sys`` is it as a python-control ``StateSpace`` (built on first use: importing
+    python-control takes about 1.4 s, which the report's numbers do not need).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
     x_eq: np.ndarray
     residual: float  # |f(x_eq)|, how well x_eq is an equilibrium
 
+    @functools.cached_property
+    def sys(self) -> control.StateSpace:
+        """The python-control ``StateSpace`` (C = I, D = 0; inputs q5_ref, q7_ref; states = outputs)."""
+        import control
+
+        n = self.A.shape[0]
+        return control.ss(self.A, self.B, np.eye(n), np.zeros((n, self.B.shape[1])), inputs=["q5_ref", "q7_ref"],
+                          outputs=STATE_NAMES, states=STATE_NAMES, name="sam_closed_loop")
+
+    def damp(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(wn, zeta, poles)`` of ``A``, as python-control's ``damp`` computes them (continuous time)."""
+        poles = np.linalg.eigvals(self.A).astype(complex)
+        wn = np.abs(poles)
+        return wn, -np.real(poles) / wn, poles
+
     def swing_mode(self) -> dict[str, float]:
         """The q2-dominated oscillatory mode: natural frequency, damping, damped period."""
-        vals, vecs = np.linalg.eig(self.sys.A)
+        vals, vecs = np.linalg.eig(self.A)
         best, best_share = None, -1.0
         for i, lam in enumerate(vals):
             if lam.imag <= 1e-9:
@@ -55,15 +82,15 @@ class Linearisation:
                 "q2_share": float(best_share)}
 
     def modes(self) -> list[dict[str, Any]]:
-        """Every mode of ``A`` (python-control's ``damp``), conjugate pairs and repeated poles grouped.
+        """Every mode of ``A`` (:meth:`damp`), conjugate pairs and repeated poles grouped.
 
         Each: natural frequency, damping ratio, pole count, damped frequency and period (NaN where
         not oscillatory), the three coordinates that carry most of its shape, and whether it is the
         swing mode (:meth:`swing_mode`); the swing mode first, then by natural frequency.
         """
         swing = self.swing_mode()
-        vals, vecs = np.linalg.eig(self.sys.A)
-        wn, zeta, poles = control.damp(self.sys, doprint=False)
+        vals, vecs = np.linalg.eig(self.A)
+        wn, zeta, poles = self.damp()
         swing_pole = complex(-swing["damping_ratio"] * swing["natural_frequency_rad_s"],
                              2 * math.pi * swing["frequency_hz"])
         swing_idx = int(np.argmin(np.abs(poles - swing_pole)))
@@ -126,10 +153,7 @@ def linearise(episode: Episode, h: float = 1e-6) -> Linearisation:
         f_plus = closed_loop_rhs(plant, ctrl, d, x0, r0 + dr)
         B[:, j] = (f_plus - closed_loop_rhs(plant, ctrl, d, x0, r0 - dr)) / (2 * h)
     residual = float(np.linalg.norm(closed_loop_rhs(plant, ctrl, d, x0, r0)))
-    names = [f"q{i}" for i in range(1, NV + 1)] + [f"qd{i}" for i in range(1, NV + 1)]
-    sys = control.ss(A, B, np.eye(n), np.zeros((n, 2)), inputs=["q5_ref", "q7_ref"], outputs=names,
-                     states=names, name="sam_closed_loop")
-    return Linearisation(sys, x0, residual)
+    return Linearisation(A, B, x0, residual)
 
 
 # --------------------------------------------------------------------------- simulation
@@ -157,7 +181,7 @@ def linearised_analysis(scenario: Scenario, period_s: float = ANALYSIS_PERIOD_S)
     episode = Episode(scenario)
     lin = linearise(episode)
     swing = lin.swing_mode()
-    vals = np.linalg.eigvals(lin.sys.A)
+    vals = np.linalg.eigvals(lin.A)
     t0 = time.perf_counter()
     period_sim = simulated_period(mode=scenario.mode, duration_s=period_s)
     return {"mode": scenario.mode, "q2_eq_rad": float(episode.q_eq[Q2]), "swing_mode": swing,

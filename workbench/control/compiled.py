@@ -21,6 +21,7 @@ from typing import Any, Literal
 
 import mujoco
 import numpy as np
+from numba.core.typing.typeof import Purpose, typeof
 
 from workbench.control.clear import HierarchicalController
 from workbench.control.kernels.hierarchy import control
@@ -68,6 +69,8 @@ class FastControlOutput(ControlOutput):
     :meth:`FastHierarchicalController.actuator_controls`'s result.
     """
 
+    __slots__ = ("buf", "cond")  # one a step: set faster than instance-dict entries
+
     def __init__(self, buf: np.ndarray, cond: float) -> None:
         self.buf = buf
         self.cond = cond
@@ -90,15 +93,46 @@ class FastControlOutput(ControlOutput):
         return f"FastControlOutput(tau={self.tau!r}, cond={self.cond!r})"
 
 
-class _DataViews:
-    """Cached numpy views of the ``MjData`` arrays the kernel reads (the buffers never move)."""
+try:  # numba's own type key of an argument (what its dispatcher looks compiled code up by)
+    from numba._dispatcher import compute_fingerprint as _fingerprint
+except ImportError:  # pragma: no cover - a numba without it: every call through the dispatcher
+    _fingerprint = None
 
-    __slots__ = ("d", "args")
+
+def entry_point(kernel: Any, args: tuple) -> Any:
+    """``kernel``'s compiled function for exactly the types of ``args``, called without numba's dispatch.
+
+    The dispatcher types each argument on every call (~0.4 us of the 23 arguments of
+    :func:`~workbench.control.kernels.hierarchy.control`); the entry point of one compiled
+    signature only unboxes them, so it must be given arguments of that signature's types (the
+    callers key it by numba's fingerprints of the arrays that may vary).  ``kernel`` itself where
+    numba exposes no entry point.
+    """
+    sig = tuple(typeof(a, Purpose.argument) for a in args)
+    cres = kernel.overloads.get(sig)
+    if cres is None:
+        kernel.compile(sig)  # from the disk cache where it is there
+        cres = kernel.overloads.get(sig)
+    fn = getattr(cres, "entry_point", None)
+    return fn if callable(fn) else kernel
+
+
+class _DataViews:
+    """Cached numpy views of the ``MjData`` arrays the kernel reads (the buffers never move), and
+    the kernel's entry points found for them (by the fingerprints of the other arrays that vary)."""
+
+    __slots__ = ("d", "args", "entries")
 
     def __init__(self, d: mujoco.MjData) -> None:
         self.d = d
         self.args = (d.qpos, d.qvel, d.cdof, d.cinert, d.crb, d.subtree_com, d.site_xpos, d.site_xmat,
                      d.actuator_moment, d.moment_rowadr, d.moment_colind, d.moment_rownnz)
+        self.entries: dict[tuple, Any] = {}
+
+
+#: compute_ctrl's prepared call: (d, ref q, qd, qdd, ctrl) it was made for (compared by identity),
+#: the function (the compiled entry point) and all its arguments; none made yet
+_NO_CALL = (None, None, None, None, None, None, ())
 
 
 def _setting(name: str, invalidates: bool = True) -> property:
@@ -140,6 +174,8 @@ class FastHierarchicalController:
         if np.any(m.jnt_type != mujoco.mjtJoint.mjJNT_HINGE):
             raise ValueError("the fast controller supports hinge joints only")
         nb, nv = m.nbody, m.nv
+        if nv != NV:  # the kernels are compiled for the buffer layout's width
+            raise ValueError(f"the fast controller is compiled for nv = {NV} degrees of freedom, not {nv}")
         chain = np.zeros(nv, dtype=np.int64)
         j = int(m.body_dofadr[plant.ee_body] + m.body_dofnum[plant.ee_body] - 1)
         b = plant.ee_body
@@ -163,6 +199,14 @@ class FastHierarchicalController:
         self._no_ctrl = np.zeros(NV)  # compute()'s ctrl target (unused)
         # the kernel's arguments after the reference: the same arrays for the controller's lifetime
         self._state = (self._params, self._topo, self._W2, self._W6, self._WV, self._warm)
+        self._call = _NO_CALL  # compute_ctrl's last prepared call
+        self._buf = np.empty(O_LEN)  # compute_ctrl's output buffer (each output gets a copy)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled and copied without the prepared calls (numba's entry points do not pickle; found again)."""
+        state = self.__dict__.copy()
+        state["_views"], state["_call"] = None, _NO_CALL
+        return state
 
     # ------------------------------------------------------------ settings (held by the clear controller)
     mode = _setting("mode")
@@ -215,18 +259,41 @@ class FastHierarchicalController:
         """:meth:`compute`, also writing :meth:`actuator_controls` into ``ctrl`` (e.g. ``d.ctrl``).
 
         ``ctrl`` is written only when the state is accepted (unchanged when this raises); the
-        closed loop's one-call path.
+        closed loop's one-call path.  Calls on the same ``d``, reference arrays and ``ctrl`` (the
+        closed loop's) reuse one prepared call of the kernel's compiled entry point, without numba's
+        typing of 23 arguments (:func:`entry_point`; such an array must keep its dtype and shape).
         """
-        views = self._views
-        if views is None or views.d is not d:
-            views = self._views = _DataViews(d)
         if not (self._params_fresh and self._clear.task1.ref is self._ref_seen):
             self._refresh_params()
-        out = np.empty(O_LEN)
-        status, cond, kappa_f = control(*views.args, ref.q, ref.qd, ref.qdd, *self._state, out, ctrl)
+        c, q, qd, qdd = self._call, ref.q, ref.qd, ref.qdd
+        if c[0] is not d or c[1] is not q or c[2] is not qd or c[3] is not qdd or c[4] is not ctrl:
+            fn, args = self._prepare(d, q, qd, qdd, self._buf, ctrl)
+            c = self._call = (d, q, qd, qdd, ctrl, fn, (*args, self._buf, ctrl))
+        status, cond, kappa_f = c[5](*c[6])  # into the controller's buffer, copied to the output's own
+        out = self._buf.copy()
         if status != 0 or not kappa_f <= self._limit:
             cond = self.settle(status, out, ctrl)
         return FastControlOutput(out, cond)
+
+    def _prepare(self, d: mujoco.MjData, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, out: np.ndarray,
+                 ctrl: np.ndarray) -> tuple[Any, tuple]:
+        """``(fn, args)``: the kernel for these arrays (its compiled entry point, found by their numba
+        fingerprints) and its arguments before ``out, ctrl`` (the ``MjData`` views, the reference, the
+        controller's arrays).  Calls on the same arrays reuse both (an array's type does not change)."""
+        views = self._views
+        if views is None or views.d is not d:
+            views = self._views = _DataViews(d)
+        args = (*views.args, q, qd, qdd, *self._state)
+        if _fingerprint is None:
+            return control, args
+        try:  # the views' and the controller's own arrays keep their types: the others name the entry
+            key = (_fingerprint(q), _fingerprint(qd), _fingerprint(qdd), _fingerprint(out), _fingerprint(ctrl))
+        except ValueError:  # not arrays (no fingerprint): the dispatcher converts or refuses them
+            return control, args
+        fn = views.entries.get(key)
+        if fn is None:
+            fn = views.entries[key] = entry_point(control, (*args, out, ctrl))
+        return fn, args
 
     def settle(self, status: int, out: np.ndarray, ctrl: np.ndarray) -> float:
         """After a kernel call that did not decide (``status != 0`` or the bound above ``cond_limit``):
@@ -246,18 +313,17 @@ class FastHierarchicalController:
                     ctrl: np.ndarray) -> tuple[Any, tuple, float]:
         """``(kernel, args, cond_limit)`` for the closed loop's own calls of the kernel on ``d`` and ``ref``.
 
-        ``kernel(*args)`` is :meth:`compute_ctrl` without its Python layer: it reads ``ref``'s
+        ``kernel(*args)`` is :meth:`compute_ctrl` without its Python layer (``kernel`` the compiled
+        entry point for these arrays' types, :func:`entry_point`): it reads ``ref``'s
         arrays (updated in place by the caller), writes the output buffer into ``out`` and the
         controls into ``ctrl``, and returns ``(status, cond, bound)``; where ``status != 0`` or
         ``not bound <= cond_limit``, :meth:`settle` decides.  Valid while no setting changes
         (the parameters are refreshed here).
         """
-        views = self._views
-        if views is None or views.d is not d:
-            views = self._views = _DataViews(d)
         if not (self._params_fresh and self._clear.task1.ref is self._ref_seen):
             self._refresh_params()
-        return control, (*views.args, ref.q, ref.qd, ref.qdd, *self._state, out, ctrl), self._limit
+        fn, args = self._prepare(d, ref.q, ref.qd, ref.qdd, out, ctrl)
+        return fn, (*args, out, ctrl), self._limit
 
     @staticmethod
     def actuator_controls(out: ControlOutput) -> np.ndarray:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from math import isfinite
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -71,9 +72,16 @@ def _pair(value: Any, what: str, name: str) -> np.ndarray:
     if arr.shape != (2,):
         raise ReferenceProtocolError(
             f"reference {name} returned {what} of shape {np.shape(value)}: expected two numbers (q5, q7)")
-    if not np.all(np.isfinite(arr)):
+    if not (isfinite(arr[0]) and isfinite(arr[1])):  # math.isfinite: this runs at up to 1 kHz
         raise ReferenceProtocolError(f"reference {name} returned non-finite {what} {arr.tolist()}")
     return arr
+
+
+def _is_vector(v: Any) -> bool:
+    """``np.ndim(v) == 1``, without numpy's dispatch for the common array and tuple cases."""
+    if type(v) is np.ndarray:
+        return v.ndim == 1
+    return np.ndim(v) == 1
 
 
 def normalise(value: Any, name: str = "") -> ElbowSample:
@@ -84,7 +92,8 @@ def normalise(value: Any, name: str = "") -> ElbowSample:
         qd = _pair(value["qd"], "qd", name) if value.get("qd") is not None else None
         qdd = _pair(value["qdd"], "qdd", name) if value.get("qdd") is not None else None
         return ElbowSample(_pair(value["q"], "q", name), qd, qdd)
-    if isinstance(value, (tuple, list)) and len(value) == 3 and all(np.ndim(v) == 1 for v in value):
+    if isinstance(value, (tuple, list)) and len(value) == 3 and _is_vector(value[0]) and _is_vector(value[1]) \
+            and _is_vector(value[2]):
         return ElbowSample(_pair(value[0], "q", name), _pair(value[1], "qd", name),
                            _pair(value[2], "qdd", name))
     return ElbowSample(_pair(value, "(q5_ref, q7_ref)", name))

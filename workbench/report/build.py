@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import gc
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -58,6 +60,37 @@ def build_pages(result: CompareResult) -> list[Figure]:
     return pages
 
 
+def still_empty_labels(fig: Figure) -> None:
+    """Keep the empty axis labels of ``fig`` where they are.
+
+    matplotlib places every axis label at each draw, measuring the tick labels again to do so,
+    even where the label is empty and draws nothing.
+    """
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            if not axis.label.get_text():
+                axis.set_label_coords(0.5, 0.5)
+
+
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector paused while a report is drawn and written.
+
+    The pages hold hundreds of thousands of matplotlib objects until they are written, and each
+    automatic full collection meanwhile walks the whole heap, those pages included (a second or
+    more of a comparison's report).  Everything the report allocated is still in the youngest
+    generation at the end: one collection of it frees the pages.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+        gc.collect(0)
+
+
 def write_pdf(path: str | Path, pages: Iterable[Figure], title: str, subject: str, provenance: Any) -> int:
     """Write ``pages`` as a PDF at ``path`` atomically, each with the provenance footer; returns the page count.
 
@@ -73,11 +106,13 @@ def write_pdf(path: str | Path, pages: Iterable[Figure], title: str, subject: st
             for fig in pages:
                 n += 1
                 footer(fig, provenance, n)
+                still_empty_labels(fig)
                 pdf.savefig(fig)
     return n
 
 
 def build_report(result: CompareResult, path: str | Path) -> int:
     """Write the PDF at ``path`` atomically; returns the number of pages."""
-    return write_pdf(path, build_pages(result), "Swing-up comparison", ", ".join(r.name for r in result.references),
-                     result)
+    with collector_paused():
+        return write_pdf(path, build_pages(result), "Swing-up comparison",
+                         ", ".join(r.name for r in result.references), result)

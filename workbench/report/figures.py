@@ -11,12 +11,13 @@ from workbench.report.format import (
     MAX_COLUMNS,
     PALETTE,
     chunks,
-    ds,
     first,
     fmt_q2,
     new_page,
     no_data,
     no_trace_text,
+    panel_title,
+    plot_line,
     qcol,
     tidy,
 )
@@ -57,7 +58,7 @@ def column_pages(result: CompareResult, title: str, subtitle: str, rows: list[st
                 share = axes[i][0] if (sharey and axes[i]) else None
                 ax = fig.add_subplot(grid[i, j], sharey=share)
                 draw(ax, row, r, by[r.name])
-                ax.set_title(row, fontsize=8, loc="left", pad=3)
+                panel_title(ax, row, fontsize=8, pad=3)
                 tidy(ax)
                 if axes[i]:
                     ax.tick_params(labelleft=False)
@@ -86,9 +87,8 @@ def plot_rows(ax: Any, e: EpisodeOutcome | None, series: list[tuple[str, Any, di
     if tr is None or not len(tr.t):
         no_data(ax, no_trace_text(e))
         return
-    s = ds(len(tr.t))
     for label, f, style in series:
-        ax.plot(tr.t[s], f(tr)[s], label=label, **({"lw": 0.9} | style))
+        plot_line(ax, tr.t, f(tr), label=label, **({"lw": 0.9} | style))
     ax.set_xlim(0, duration)
     if e is not None and e.status != "ok":
         ax.text(0.99, 0.04, e.status, transform=ax.transAxes, ha="right", fontsize=7, color="#b00")
@@ -116,9 +116,8 @@ def figure_set(result: CompareResult) -> list[Figure]:
                 tr = ep.trace()
                 if tr is None or not len(tr.t):
                     continue
-                s = ds(len(tr.t))
-                ax.plot(tr.t[s], tr.q[s, Q2], lw=0.9, color=cyc[(k + 3) % len(cyc)],
-                        label=f"q2(0) = {fmt_q2(ep.scenario.q2_0)}" + ("" if ep.status == "ok" else f" ({ep.status})"))
+                label = f"q2(0) = {fmt_q2(ep.scenario.q2_0)}" + ("" if ep.status == "ok" else f" ({ep.status})")
+                plot_line(ax, tr.t, tr.q[:, Q2], lw=0.9, color=cyc[(k + 3) % len(cyc)], label=label)
                 shown = True
             if shown:
                 ax.set_xlim(0, dur)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.figure import Figure
 
-from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, new_page, no_data, no_trace_text, qcol
+from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, new_page, no_data, no_trace_text, panel_title, qcol
 from workbench.report.format import colours as ref_colours
 
 if TYPE_CHECKING:
@@ -64,7 +64,7 @@ def filmstrip_pages(result: CompareResult) -> list[Figure]:
                 for side in ax.spines.values():
                     side.set_color("0.8")
                 if i == 0:
-                    ax.set_title(f"t = {t:g} s", fontsize=9)
+                    panel_title(ax, f"t = {t:g} s", loc="center", fontsize=9)
                 if j == 0:
                     ax.set_ylabel(e.reference.name, fontsize=10, weight="bold",
                                   color=ref_colours(result)[e.reference.name])

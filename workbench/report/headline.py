@@ -11,7 +11,7 @@ from matplotlib.patches import Patch
 from workbench.analysis.metrics import finite
 from workbench.paper import PAPER_AMPLITUDE
 from workbench.report.format import colours as ref_colours
-from workbench.report.format import fmt, fmt_q2, new_page, tidy
+from workbench.report.format import fmt, fmt_q2, new_page, panel_title, tidy
 from workbench.report.tables import Column
 
 if TYPE_CHECKING:
@@ -55,7 +55,7 @@ def bars_page(result: CompareResult) -> Figure:
             top = max(top, PAPER_AMPLITUDE)
         ax.set_ylim(0, top * 1.18 if top > 0 else 1)
         ax.set_xticks(range(len(q2s)), [f"q2(0) = {fmt_q2(q)} rad" for q in q2s], fontsize=8)
-        ax.set_title(panel.header, fontsize=9.5, loc="left")
+        panel_title(ax, panel.header, fontsize=9.5)
         tidy(ax)
         ax.grid(axis="x", visible=False)
         ax.set_axisbelow(True)

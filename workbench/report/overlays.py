@@ -11,7 +11,7 @@ from matplotlib.lines import Line2D
 
 from workbench.paper import PAPER_AMPLITUDE
 from workbench.report.format import colours as ref_colours
-from workbench.report.format import ds, fmt_q2, new_page, no_data, qcol, tidy
+from workbench.report.format import fmt_q2, new_page, no_data, panel_title, plot_line, qcol, tidy
 
 if TYPE_CHECKING:
     from workbench.compare.results import CompareResult, EpisodeOutcome
@@ -51,7 +51,7 @@ def overlay_page(result: CompareResult, q2_0: float) -> Figure:
     any_trace = any(e.has_trace for e in eps)
     for k, (label, f) in enumerate(spec):
         ax = fig.add_subplot(grid[k // 3, k % 3])
-        ax.set_title(label, fontsize=9, loc="left")
+        panel_title(ax, label, fontsize=9)
         if not any_trace:
             no_data(ax, "no reference produced a trace for this initial angle")
             continue
@@ -59,12 +59,11 @@ def overlay_page(result: CompareResult, q2_0: float) -> Figure:
             tr = e.trace()
             if tr is None or not len(tr.t):
                 continue
-            s = ds(len(tr.t))
             if f is None:
                 env = np.maximum.accumulate(np.abs(tr.q[:, Q2]))
-                ax.plot(tr.t[s], env[s], color=colours[e.reference.name], lw=1.2)
+                plot_line(ax, tr.t, env, color=colours[e.reference.name], lw=1.2)
             else:
-                ax.plot(tr.t[s], f(tr)[s], color=colours[e.reference.name], lw=0.9, alpha=0.9)
+                plot_line(ax, tr.t, f(tr), color=colours[e.reference.name], lw=0.9, alpha=0.9)
         if f is None:
             ax.axhline(PAPER_AMPLITUDE, color="0.3", ls="--", lw=0.8)
             ax.text(0.01, PAPER_AMPLITUDE, f"{PAPER_AMPLITUDE:g} rad (paper)", transform=ax.get_yaxis_transform(),

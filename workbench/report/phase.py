@@ -21,7 +21,19 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter, MultipleLocator
 
-from workbench.report.format import chunks, ds, fmt, fmt_q2, new_page, no_data, no_trace_text, qcol, tidy
+from workbench.report.format import (
+    chunks,
+    fmt,
+    fmt_q2,
+    in_view_ticks,
+    new_page,
+    no_data,
+    no_trace_text,
+    panel_title,
+    plot_line,
+    qcol,
+    tidy,
+)
 from workbench.report.format import colours as ref_colours
 
 if TYPE_CHECKING:
@@ -204,16 +216,15 @@ def _panel(ax: Any, e: EpisodeOutcome | None, o: EpisodeOutcome | None,
         psi = swing_phase(t.q[:, Q2], t.qdot[:, Q2], eq, omega) / (2 * math.pi)
         if not np.any(np.isfinite(psi)):
             continue
-        s = ds(len(t.t))
         c = colours[ep.reference.name]
         if is_opt:
-            ax.plot(psi[s], t.ref[s, 0], color=c, lw=3.2, alpha=0.33, solid_capstyle="butt")
-            ax.plot(psi[s], t.ref[s, 1], color=c, lw=1.6, alpha=0.45, ls="--")
-            twin.plot(psi[s], t.q[s, Q2], color=GREY, lw=0.7, ls=":")
+            plot_line(ax, psi, t.ref[:, 0], color=c, lw=3.2, alpha=0.33, solid_capstyle="butt")
+            plot_line(ax, psi, t.ref[:, 1], color=c, lw=1.6, alpha=0.45, ls="--")
+            plot_line(twin, psi, t.q[:, Q2], color=GREY, lw=0.7, ls=":")
         else:
-            ax.plot(psi[s], t.ref[s, 0], color=c, lw=1.05)
-            ax.plot(psi[s], t.ref[s, 1], color=c, lw=0.8, ls="--")
-            twin.plot(psi[s], t.q[s, Q2], color=GREY, lw=0.7)
+            plot_line(ax, psi, t.ref[:, 0], color=c, lw=1.05)
+            plot_line(ax, psi, t.ref[:, 1], color=c, lw=0.8, ls="--")
+            plot_line(twin, psi, t.q[:, Q2], color=GREY, lw=0.7)
         drawn = True
         peak = max(peak, float(np.nanmax(np.abs(t.q[:, Q2]))))
         if reached_horizon(t.t, ep.scenario.duration_s):  # a trace cut short has no horizon to mark
@@ -232,8 +243,9 @@ def _panel(ax: Any, e: EpisodeOutcome | None, o: EpisodeOutcome | None,
     tidy(ax)
     twin.tick_params(labelsize=7.2, colors=GREY)
     twin.yaxis.set_major_formatter(FuncFormatter(lambda v, _: "0" if v == 0 else f"{v:.3g}"))
+    in_view_ticks(twin.yaxis)
     ax.tick_params(axis="x", which="minor", length=2)
-    ax.set_title(_peaks(e, o), fontsize=7.2, loc="left", pad=3)
+    panel_title(ax, _peaks(e, o), fontsize=7.2, pad=3)
     if e is not None and e.status != "ok":
         ax.text(0.99, 0.97, f"{e.reference.name}: {e.status}", transform=ax.transAxes, ha="right", va="top",
                 fontsize=7, color="#b00")

@@ -59,7 +59,7 @@ from workbench.plant.perturbation import scale_cable
 from workbench.references.protocol import ElbowSample
 from workbench.references.shaping import FastReferenceLimiter, ReferenceShaper
 from workbench.scenario import Scenario
-from workbench.sim.closed_loop import DIVERGENCE_SPEED, ClosedLoop
+from workbench.sim.closed_loop import ClosedLoop
 from workbench.sim.env_config import (
     DEFAULT_AGENT_RATE_HZ,
     DEFAULT_ENERGY_WEIGHT,
@@ -71,22 +71,7 @@ from workbench.sim.env_config import (
     Randomisation,
     register,
 )
-
-#: observation bound on |q| [rad] (|qdot| is bounded by the divergence speed); observations are clipped to it
-OBS_Q_BOUND = 2.0 * math.pi
-OBS_HIGH = np.concatenate([np.full(NV, OBS_Q_BOUND), np.full(NV, DIVERGENCE_SPEED)]).astype(np.float32)
-
-
-def observation(q: np.ndarray, qdot: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
-    """The observation of ``(q, qdot)``: float32 ``[q, qdot]`` (plus ``noise``), clipped to the bounds.
-
-    The SAC reference builds its input with this same function, so a policy sees in an
-    episode exactly what it saw in the environment.
-    """
-    obs = np.concatenate([np.asarray(q, dtype=float).reshape(NV), np.asarray(qdot, dtype=float).reshape(NV)])
-    if noise is not None:
-        obs = obs + noise
-    return np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)
+from workbench.sim.observation import OBS_HIGH, observation
 
 
 def paper_reward(q2: float) -> float:

@@ -16,13 +16,19 @@ from numba import njit
 
 from workbench.control.kernels.spatial import cross_force, cross_motion, mul_inert
 from workbench.control.layout import JIT, N_WV, TOPO_HEAD
+from workbench.plant.model import NV
 from workbench.plant.tasks import M1
 
 
 @njit(inline="always", **JIT)
 def topology(topo: np.ndarray) -> tuple:
-    """The arrays of the ``topo`` vector (layout: :mod:`workbench.control.layout`, ``TOPO_HEAD``)."""
-    nb, nv = topo[0], topo[1]
+    """The arrays of the ``topo`` vector (layout: :mod:`workbench.control.layout`, ``TOPO_HEAD``).
+
+    ``nv`` is the compile-time :data:`~workbench.plant.model.NV` (the buffer layout's width; the
+    controller refuses a model with another ``topo[1]``): loops of a known length unroll and
+    vectorise across their independent lanes, every sum still taken in its order (the same bits).
+    """
+    nb, nv = topo[0], NV
     o = TOPO_HEAD
     parent = topo[o:o + nb]
     dofadr = topo[o + nb:o + 2 * nb]

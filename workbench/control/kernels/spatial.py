@@ -4,6 +4,11 @@ Motion and force vectors are ``(angular; linear)``; the 10-parameter spatial ine
 MuJoCo's ``cinert``/``crb`` layout.  Each function mirrors the named ``mju_*`` routine; the
 rotation vector is the log map of ``SO(3)`` with the branches of
 :func:`workbench.plant.tasks.rotvec` (the task-1 orientation error, paper eq. 3).
+
+The small products are ordinary compiled functions, not ``inline="always"``: numba's IR-level
+inlining of their nine calls made :func:`~workbench.control.kernels.newton_euler.velocity_products`
+take 6.4 s to compile (1.6 s now, the whole cold compile 23 s -> 16 s here), while LLVM inlines
+them anyway: the step costs the same and computes the same bits (``benchmarks/step.py``).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from numba import njit
 from workbench.control.layout import JIT
 
 
-@njit(inline="always", **JIT)
+@njit(**JIT)
 def mul_inert(I: np.ndarray, v: np.ndarray, res: np.ndarray) -> None:
     """``res = I v``: MuJoCo's 10-parameter spatial inertia times a motion vector (mju_mulInertVec)."""
     res[0] = I[0] * v[0] + I[3] * v[1] + I[4] * v[2] - I[8] * v[4] + I[7] * v[5]
@@ -27,7 +32,7 @@ def mul_inert(I: np.ndarray, v: np.ndarray, res: np.ndarray) -> None:
     res[5] = I[7] * v[0] - I[6] * v[1] + I[9] * v[5]
 
 
-@njit(inline="always", **JIT)
+@njit(**JIT)
 def cross_motion(a: np.ndarray, b: np.ndarray, res: np.ndarray) -> None:
     """``res = a x b`` for motion vectors ``(angular; linear)`` (mju_crossMotion)."""
     res[0] = -a[2] * b[1] + a[1] * b[2]
@@ -38,7 +43,7 @@ def cross_motion(a: np.ndarray, b: np.ndarray, res: np.ndarray) -> None:
     res[5] = -a[1] * b[3] + a[0] * b[4] - a[4] * b[0] + a[3] * b[1]
 
 
-@njit(inline="always", **JIT)
+@njit(**JIT)
 def cross_force(a: np.ndarray, f: np.ndarray, res: np.ndarray) -> None:
     """``res = a x* f``: motion vector ``a`` acting on force vector ``f`` (mju_crossForce)."""
     res[0] = -a[2] * f[1] + a[1] * f[2] - a[5] * f[4] + a[4] * f[5]
