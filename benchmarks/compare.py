@@ -148,6 +148,8 @@ class _Recorder:
         self.parts: dict[str, float] = {}
         self.tasks: list[dict[str, Any]] = []
         self.report: dict[str, float] = defaultdict(float)
+        self.report_serial_s: float | None = None
+        self.report_real_s: float | None = None
         self.t0 = 0.0
 
     def timed(self, name: str, fn: Any) -> Any:
@@ -185,6 +187,8 @@ def _wrap_scheduler(rec: _Recorder) -> list[tuple[Any, str, Any]]:
 
 def _timed_report(rec: _Recorder) -> Any:
     """``build_report`` with each page family's drawing and PDF writing timed."""
+    import inspect
+
     from matplotlib.figure import Figure
 
     import workbench.report.build as build
@@ -220,20 +224,36 @@ def _timed_report(rec: _Recorder) -> Any:
             finally:
                 rec.report[getattr(figure, "_bench_family", "other")] += time.perf_counter() - t0
 
-    def build_report(result: Any, path: Any) -> Any:
+    def serial_breakdown(result: Any, path: Any) -> None:
         saved = {}
         for name, obj in list(vars(build).items()):
             fam = family_of(obj) if callable(obj) and not isinstance(obj, type) else None
-            if fam is not None:
+            if fam is not None and fam != "parallel":
                 saved[name] = obj
                 setattr(build, name, wrap(obj, "page footers" if fam == "format" else fam))
         build.PdfPages = TimedPdf
         try:
-            return build.build_report(result, path)
+            build.build_report(result, path, **({"parts": 1} if "parts" in inspect.signature(
+                build.build_report).parameters else {}))
         finally:
             build.PdfPages = base_pdf
             for name, obj in saved.items():
                 setattr(build, name, obj)
+
+    def build_report(result: Any, path: Any) -> Any:
+        """The report as compare builds it (its time is the comparison's ``report_s``), then, for the
+        breakdown, drawn again in this process alone with each page family timed (the parts of a report
+        drawn by several processes are not timed apart)."""
+        t0 = time.perf_counter()
+        n = build.build_report(result, path)
+        rec.report_real_s = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory(prefix="bench-report-") as tmp:
+            for e in result.episodes:  # load the traces again, as the report does
+                e._trace = None
+            t0 = time.perf_counter()
+            serial_breakdown(result, Path(tmp) / "serial.pdf")
+            rec.report_serial_s = time.perf_counter() - t0
+        return n
     return build_report
 
 
@@ -255,7 +275,9 @@ def instrumented_compare() -> dict[str, Any]:
             setattr(owner, name, value)
     loops = {e.stem: float(e.metrics.wall_s) for e in result.episodes}
     statuses = {e.stem: e.status for e in result.episodes}
-    return {"total_s": total, "parts_s": rec.parts, "report_s": result.report_s, "report_families_s": dict(rec.report),
+    return {"total_s": total - (rec.report_serial_s or 0.0), "parts_s": rec.parts,
+            "report_s": rec.report_real_s or result.report_s,
+            "report_serial_s": rec.report_serial_s, "report_families_s": dict(rec.report),
             "tasks": rec.tasks, "episode_loop_s": loops, "statuses": statuses,
             "render_wall_s": result.render.wall_s, "render_backend": result.render.backend, "trace_io": io_}
 
@@ -334,7 +356,9 @@ def table(r: dict[str, Any]) -> list[tuple[str, float | None, str]]:
     if rend:
         add(("  frames: render children, sum", sum(t["wall_s"] for t in rend),
              f"{len(rend)} children, wall {cmp_['render_wall_s']:.1f} s, MUJOCO_GL={cmp_['render_backend']}"))
-    add(("  report (PDF)", cmp_["report_s"], "by page family, drawing + writing:"))
+    add(("  report (PDF)", cmp_["report_s"], "as compare draws it"))
+    if cmp_.get("report_serial_s") is not None:
+        add(("  report drawn by one process", cmp_["report_serial_s"], "by page family, drawing + writing:"))
     for k, v in sorted(cmp_["report_families_s"].items(), key=lambda kv: -kv[1]):
         add((f"    {k}", v, ""))
     io_ = cmp_["trace_io"]

@@ -9,7 +9,6 @@ import os
 import re
 import subprocess
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -76,20 +75,11 @@ def _strings(chunk: bytes) -> str:
 
 def pdf_pages(path: Path) -> list[list[str]]:
     """Per page (in the page tree's order), the text objects in drawing order."""
-    data = path.read_bytes()
-    kids = re.search(rb"/Type /Pages\s*/Kids \[([^\]]*)\]", data)
-    assert kids, "no page tree"
+    from pypdf import PdfReader
+
     pages = []
-    for num in re.findall(rb"(\d+) 0 R", kids.group(1)):
-        page = re.search(rb"\n" + num + rb" 0 obj\s*<<(.*?)>>\s*endobj", data, re.S)
-        assert page and b"/Type /Page" in page.group(1)
-        contents = re.search(rb"/Contents (\d+) 0 R", page.group(1)).group(1)
-        stream = re.search(rb"\n" + contents + rb" 0 obj\s*<<.*?>>\s*stream\r?\n(.*?)\r?\nendstream", data, re.S)
-        raw = stream.group(1)
-        try:
-            raw = zlib.decompress(raw)
-        except zlib.error:
-            pass
+    for page in PdfReader(path).pages:
+        raw = page.get_contents().get_data()  # the content stream, decoded
         pages.append([_strings(b) for b in re.findall(rb"BT(.*?)ET", raw, re.S)])
     return pages
 

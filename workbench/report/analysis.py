@@ -18,8 +18,9 @@ if TYPE_CHECKING:
 
 def analysis_page(result: CompareResult) -> Figure:
     fig = new_page("Linearised analysis",
-                   "The closed loop linearised about the hanging equilibrium (python-control state space, "
-                   "inputs q5_ref, q7_ref): its modes, and the swing period it predicts beside the simulated one.")
+                   "The closed loop linearised about the hanging equilibrium (state space x = (q, qdot), inputs "
+                   "q5_ref, q7_ref; modes as python-control's damp gives them): its modes, and the swing period "
+                   "it predicts beside the simulated one.")
     a = result.analysis
     if not a or "error" in a:
         why = (a or {}).get("error", "no episode ran, so the analysis was not run" if result.config.analysis

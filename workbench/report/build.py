@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import gc
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -13,11 +15,12 @@ from matplotlib.figure import Figure
 
 from workbench.io import atomic_path
 from workbench.report.analysis import analysis_page
-from workbench.report.figures import figure_set
+from workbench.report.figures import FIGURE_SET, figure_set
 from workbench.report.filmstrip import filmstrip_pages
 from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, footer, frames_ok
 from workbench.report.headline import bars_page
 from workbench.report.overlays import overlay_page
+from workbench.report.parallel import MAX_PARTS, can_fork, write_parallel
 from workbench.report.phase import PHASE_TITLE, phase_page_count, phase_pages
 from workbench.report.tables import table_page_count, table_pages
 from workbench.report.title import title_page
@@ -26,37 +29,57 @@ from workbench.report.training import page_title, training_page
 if TYPE_CHECKING:
     from workbench.compare.results import CompareResult
 
-FIGURE_SET = ("Platform swing", "Task-1 behaviour", "Manipulator joints", "Commanded q5_ref, q7_ref")
+@dataclass(frozen=True)
+class PageFamily:
+    """Consecutive pages of the report drawn by one call: their titles, the call, and a rough cost.
+
+    ``cost``: its drawing and writing time relative to the others' (seconds of the default
+    comparison here, ``benchmarks/compare.py``), to share the families out over processes.
+    """
+
+    titles: tuple[str, ...]
+    build: Callable[[], list[Figure]]
+    cost: float
+
+
+def page_families(result: CompareResult) -> list[PageFamily]:
+    """The report's page families, in page order (:func:`page_plan` lists their titles)."""
+    refs = result.references
+    ref_pages = len(chunks(range(len(refs)), MAX_COLUMNS))
+    per_ref = max(1, len(refs)) / 6  # the costs below are the default comparison's, six references
+    fams = [PageFamily(("Swing-up comparison",), lambda: [title_page(result)], 0.1),
+            PageFamily(("Comparison table",) * table_page_count(result), lambda: table_pages(result), 0.4),
+            PageFamily(("Headline: amplitude, task-1 error, thrust",), lambda: [bars_page(result)], 0.2)]
+    fams += [PageFamily((f"Overlays, q2(0) = {fmt_q2(q)} rad",), partial(lambda q: [overlay_page(result, q)], q),
+                        0.5 * per_ref) for q in result.config.q2_0]
+    fams += [PageFamily((title,) * ref_pages, partial(figure_set, result, (title,)), 0.5 * per_ref)
+             for title in FIGURE_SET]
+    fams.append(PageFamily((PHASE_TITLE,) * phase_page_count(result), lambda: phase_pages(result),
+                           0.35 * per_ref * len(result.config.q2_0)))
+    fams += [PageFamily((page_title(r),), partial(lambda r: [training_page(r)], r), 0.1)
+             for r in refs if r.training_curve is not None]
+    film = result.filmstrip_episodes()
+    fams.append(PageFamily(("Filmstrip",) * (len(chunks(film, MAX_COLUMNS)) if frames_ok(result) else 1),
+                           lambda: filmstrip_pages(result), 0.5 * per_ref))
+    fams.append(PageFamily(("Linearised analysis",), lambda: [analysis_page(result)], 0.1))
+    return fams
 
 
 def page_plan(result: CompareResult) -> list[str]:
     """The titles of the report's pages, in order (what :func:`build_report` draws)."""
-    ref_pages = len(chunks(range(len(result.references)), MAX_COLUMNS))
-    plan = ["Swing-up comparison"]
-    plan += ["Comparison table"] * table_page_count(result)
-    plan += ["Headline: amplitude, task-1 error, thrust"]
-    plan += [f"Overlays, q2(0) = {fmt_q2(q)} rad" for q in result.config.q2_0]
-    for title in FIGURE_SET:
-        plan += [title] * ref_pages
-    plan += [PHASE_TITLE] * phase_page_count(result)
-    plan += [page_title(r) for r in result.references if r.training_curve is not None]
-    film = result.filmstrip_episodes()
-    plan += ["Filmstrip"] * (len(chunks(film, MAX_COLUMNS)) if frames_ok(result) else 1)
-    plan.append("Linearised analysis")
-    return plan
+    return [title for fam in page_families(result) for title in fam.titles]
 
 
 def build_pages(result: CompareResult) -> list[Figure]:
     """Every page of the report as matplotlib figures (in :func:`page_plan`'s order)."""
-    pages = [title_page(result)]
-    pages += table_pages(result)
-    pages.append(bars_page(result))
-    pages += [overlay_page(result, q) for q in result.config.q2_0]
-    pages += figure_set(result)
-    pages += phase_pages(result)
-    pages += [training_page(r) for r in result.references if r.training_curve is not None]
-    pages += filmstrip_pages(result)
-    pages.append(analysis_page(result))
+    return [fig for fam in page_families(result) for fig in built(fam)]
+
+
+def built(fam: PageFamily) -> list[Figure]:
+    """The pages of ``fam``; as many as its titles say, or a RuntimeError."""
+    pages = fam.build()
+    if len(pages) != len(fam.titles):
+        raise RuntimeError(f"the report's {fam.titles[0]!r} pages: drew {len(pages)}, planned {len(fam.titles)}")
     return pages
 
 
@@ -91,28 +114,49 @@ def collector_paused() -> Iterator[None]:
         gc.collect(0)
 
 
+def pdf_metadata(title: str, subject: str) -> dict[str, Any]:
+    """The document information of a workbench PDF."""
+    import datetime as dt
+
+    return {"Title": title, "Author": "swing-up workbench", "Subject": subject, "CreationDate": dt.datetime.now(dt.UTC)}
+
+
+def save_page(pdf: PdfPages, fig: Figure, provenance: Any, number: int) -> None:
+    """Write ``fig`` as page ``number`` of ``pdf``, with the provenance footer."""
+    footer(fig, provenance, number)
+    still_empty_labels(fig)
+    pdf.savefig(fig)
+
+
 def write_pdf(path: str | Path, pages: Iterable[Figure], title: str, subject: str, provenance: Any) -> int:
     """Write ``pages`` as a PDF at ``path`` atomically, each with the provenance footer; returns the page count.
 
     ``provenance``: what the footer reads (anything with a ``provenance`` dict: a comparison's or a
     sweep's result).
     """
-    import datetime as dt
-
-    with atomic_path(path) as tmp:
-        with PdfPages(tmp, metadata={"Title": title, "Author": "swing-up workbench", "Subject": subject,
-                                     "CreationDate": dt.datetime.now(dt.UTC)}) as pdf:
-            n = 0
-            for fig in pages:
-                n += 1
-                footer(fig, provenance, n)
-                still_empty_labels(fig)
-                pdf.savefig(fig)
+    with atomic_path(path) as tmp, PdfPages(tmp, metadata=pdf_metadata(title, subject)) as pdf:
+        n = 0
+        for fig in pages:
+            n += 1
+            save_page(pdf, fig, provenance, n)
     return n
 
 
-def build_report(result: CompareResult, path: str | Path) -> int:
-    """Write the PDF at ``path`` atomically; returns the number of pages."""
+def report_parts(result: CompareResult) -> int:
+    """How many processes draw the report: the comparison's ``jobs`` (at most :data:`~parallel.MAX_PARTS`),
+    1 where processes cannot be forked."""
+    return min(result.config.jobs, MAX_PARTS) if can_fork() else 1
+
+
+def build_report(result: CompareResult, path: str | Path, parts: int | None = None) -> int:
+    """Write the PDF at ``path`` atomically; returns the number of pages.
+
+    ``parts``: processes drawing it (default :func:`report_parts`; :mod:`workbench.report.parallel`).
+    """
+    parts = report_parts(result) if parts is None else parts
+    title, subject = "Swing-up comparison", ", ".join(r.name for r in result.references)
     with collector_paused():
-        return write_pdf(path, build_pages(result), "Swing-up comparison",
-                         ", ".join(r.name for r in result.references), result)
+        if parts <= 1:
+            return write_pdf(path, build_pages(result), title, subject, result)
+        return write_parallel(path, page_families(result), result, pdf_metadata(title, subject), parts,
+                              built, save_page)

@@ -3,6 +3,7 @@ the commanded elbow references."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from matplotlib.figure import Figure
@@ -27,6 +28,8 @@ if TYPE_CHECKING:
     from workbench.compare.results import CompareResult, EpisodeOutcome
 
 Q1, Q2, Q3, Q4, Q5, Q6, Q7, Q8, Q9, Q10 = (qcol(k) for k in range(1, 11))
+#: the page families of :func:`figure_set`, in order
+FIGURE_SET = ("Platform swing", "Task-1 behaviour", "Manipulator joints", "Commanded q5_ref, q7_ref")
 
 
 def column_pages(result: CompareResult, title: str, subtitle: str, rows: list[str],
@@ -95,7 +98,9 @@ def plot_rows(ax: Any, e: EpisodeOutcome | None, series: list[tuple[str, Any, di
     del legend  # the page draws one legend per row
 
 
-def figure_set(result: CompareResult) -> list[Figure]:
+def figure_set(result: CompareResult, titles: Sequence[str] | None = None) -> list[Figure]:
+    """The paper's figures, one page family per title of :data:`FIGURE_SET` (``titles``: only those)."""
+    wanted = FIGURE_SET if titles is None else tuple(titles)
     dur = result.config.base.duration_s
     q0 = fmt_q2(result.config.q2_0[0])
     pages: list[Figure] = []
@@ -124,10 +129,12 @@ def figure_set(result: CompareResult) -> list[Figure]:
             else:
                 no_data(ax, no_trace_text(first(eps)))
 
-    pages += column_pages(result, "Platform swing",
-                          f"The paper's figure 'swing-up behaviour of the platform' for each reference, q2(0) = {q0} "
-                          "rad (rows 1-2), and q2 from every initial angle (row 3, the paper's last figure).",
-                          ["q1, q2, q3 [rad]", "q1, q3 [mrad]", "q2 [rad] from every q2(0)"], platform)
+    if "Platform swing" in wanted:
+        pages += column_pages(result, "Platform swing",
+                              f"The paper's figure 'swing-up behaviour of the platform' for each reference, "
+                              f"q2(0) = {q0} rad (rows 1-2), and q2 from every initial angle (row 3, the paper's "
+                              "last figure).",
+                              ["q1, q2, q3 [rad]", "q1, q3 [mrad]", "q2 [rad] from every q2(0)"], platform)
 
     def task1(ax: Any, row: str, r: Any, eps: list[EpisodeOutcome]) -> None:
         e = first(eps)
@@ -136,13 +143,14 @@ def figure_set(result: CompareResult) -> list[Figure]:
              "q1 [mrad]": lambda tr: tr.q[:, Q1] * 1e3}[row]
         plot_rows(ax, e, [(row, f, {"color": "0.15"})], dur, False)
 
-    pages += column_pages(result, "Task-1 behaviour",
-                          f"The first-priority task the swing must not disturb, q2(0) = {q0} rad: end-effector y "
-                          "error, end-effector Euler angles about x, y, z (phi, theta, psi) of its deviation "
-                          "R R_ref^T from the held home orientation (the absolute angles sit at the gimbal lock "
-                          "theta = -pi/2), and platform yaw q1.",
-                          ["y_e [mm]", "phi [mrad]", "theta [mrad]", "psi [mrad]", "q1 [mrad]"],
-                          task1)
+    if "Task-1 behaviour" in wanted:
+        pages += column_pages(result, "Task-1 behaviour",
+                              f"The first-priority task the swing must not disturb, q2(0) = {q0} rad: end-effector y "
+                              "error, end-effector Euler angles about x, y, z (phi, theta, psi) of its deviation "
+                              "R R_ref^T from the held home orientation (the absolute angles sit at the gimbal lock "
+                              "theta = -pi/2), and platform yaw q1.",
+                              ["y_e [mm]", "phi [mrad]", "theta [mrad]", "psi [mrad]", "q1 [mrad]"],
+                              task1)
 
     def arm(ax: Any, row: str, r: Any, eps: list[EpisodeOutcome]) -> None:
         e = first(eps)
@@ -150,10 +158,11 @@ def figure_set(result: CompareResult) -> list[Figure]:
         plot_rows(ax, e, [(f"q{j + 1}", (lambda tr, j=j: tr.q[:, j]), {"color": cyc[(j - Q4) % len(cyc)]})
                           for j in joints], dur, True)
 
-    pages += column_pages(result, "Manipulator joints",
-                          f"Kinova joints q4..q7 (the swing is driven by q5 and q7) and the wrist q8..q10 (which "
-                          f"keeps the end-effector's orientation), q2(0) = {q0} rad.",
-                          ["q4..q7 [rad]", "q8..q10 [rad]"], arm)
+    if "Manipulator joints" in wanted:
+        pages += column_pages(result, "Manipulator joints",
+                              f"Kinova joints q4..q7 (the swing is driven by q5 and q7) and the wrist q8..q10 (which "
+                              f"keeps the end-effector's orientation), q2(0) = {q0} rad.",
+                              ["q4..q7 [rad]", "q8..q10 [rad]"], arm)
 
     def commanded(ax: Any, row: str, r: Any, eps: list[EpisodeOutcome]) -> None:
         e = first(eps)
@@ -167,8 +176,9 @@ def figure_set(result: CompareResult) -> list[Figure]:
         ax.axhline(base.ref_max, color="0.7", lw=0.6)
         ax.axhline(base.ref_min, color="0.7", lw=0.6)
 
-    pages += column_pages(result, "Commanded q5_ref, q7_ref",
-                          "What each reference commanded (after the workbench's clamp to the bounds and its rate "
-                          f"limit), what it asked for, and the joint's response; q2(0) = {q0} rad.",
-                          ["q5 [rad]", "q7 [rad]"], commanded)
+    if "Commanded q5_ref, q7_ref" in wanted:
+        pages += column_pages(result, "Commanded q5_ref, q7_ref",
+                              "What each reference commanded (after the workbench's clamp to the bounds and its rate "
+                              f"limit), what it asked for, and the joint's response; q2(0) = {q0} rad.",
+                              ["q5 [rad]", "q7 [rad]"], commanded)
     return pages

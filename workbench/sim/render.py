@@ -227,7 +227,8 @@ def _stills(job: RenderJob, t: np.ndarray, q: np.ndarray, scenes: _Scenes | None
     import io as _io
 
     buf = _io.BytesIO()
-    np.savez_compressed(buf, times=np.asarray(job.times, float), frames=frames, present=present,
+    # uncompressed: a scratch file the comparison reads back at once (compressing it cost 0.16 s a run)
+    np.savez(buf, times=np.asarray(job.times, float), frames=frames, present=present,
                         q=np.array([q[i] if i is not None else np.full(q.shape[1], np.nan) for i in idx]))
     atomic_write_bytes(Path(job.frames_out), buf.getvalue())  # type: ignore[arg-type]
 
