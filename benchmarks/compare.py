@@ -2,7 +2,7 @@
 
 The unit (a *bare-episode unit*) is the wall time of 15,000 bare ``mj_step`` calls on the
 plant from a swinging state -- a 15 s episode with no controller, no reference and no record --
-timed in this run (median of ``--unit-repeats`` loops, half before and half after the rest),
+timed in this run (median of ``--unit-repeats`` loops, a third each before, amid and after the rest),
 so a slower or busier machine changes the seconds but much less the units.  Measured:
 
 * ``start-up``: ``workbench --help`` (a fresh interpreter; ``python -c pass`` beside it);
@@ -379,20 +379,22 @@ def table(r: dict[str, Any]) -> list[tuple[str, float | None, str]]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--json", type=Path, metavar="FILE", help="write the results here")
-    p.add_argument("--unit-repeats", type=int, default=6, help="bare loops timed for the unit (default 6)")
+    p.add_argument("--unit-repeats", type=int, default=9, help="bare loops timed for the unit (default 9)")
     p.add_argument("--fresh", action="store_true", help="also run the CLI end to end with an empty numba cache")
     p.add_argument("--no-cli", action="store_true", help="skip the end-to-end runs of the CLI")
     p.add_argument("--no-cold", action="store_true", help="skip the cold compile")
     args = p.parse_args(argv)
-    if args.unit_repeats < 2:
-        p.error("--unit-repeats must be >= 2")
+    if args.unit_repeats < 3:
+        p.error("--unit-repeats must be >= 3")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    units = bare_episode_s(args.unit_repeats // 2)
+    third = [args.unit_repeats // 3 + (k < args.unit_repeats % 3) for k in range(3)]
+    units = bare_episode_s(third[0])  # a third before, between and after the rest: the machine's speed drifts
     r: dict[str, Any] = {"startup_s": startup_s(), "import_s": import_s(), "compile_s": compile_s(not args.no_cold)}
     r["compare"] = instrumented_compare()
+    units += bare_episode_s(third[1])
     if not args.no_cli:
         r["end_to_end_s"] = end_to_end_s(args.fresh)
-    units += bare_episode_s(args.unit_repeats - args.unit_repeats // 2)
+    units += bare_episode_s(third[2])
     r["unit_s"] = statistics.median(units)
     r["unit_samples_s"] = units
     r["machine"] = {"python": platform.python_version(), "cpus": os.cpu_count(), "loadavg": list(os.getloadavg())}
@@ -402,7 +404,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'':44s} {'seconds':>9s} {'units':>8s}")
     for a, b, c in rows:
         print(f"{a:44s} {b:9.3f} {b / r['unit_s']:8.1f}  {c}")
-    print(f"(unit = {r['unit_s']:.3f} s: median of {len(units)} loops of {UNIT_STEPS} bare mj_step; "
+    print(f"(unit = {r['unit_s']:.3f} s, {min(units):.3f}..{max(units):.3f}: median of {len(units)} loops of "
+          f"{UNIT_STEPS} bare mj_step before, amid and after the rest; "
           f"load average {r['machine']['loadavg'][0]:.2f} on {r['machine']['cpus']} CPUs)")
     if args.json:
         args.json.write_text(json.dumps(r, indent=1, default=float))
