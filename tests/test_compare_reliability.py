@@ -510,20 +510,34 @@ def test_the_compile_notice_is_one_line_and_only_when_it_takes_long(monkeypatch,
     import workbench.compare.warmup as warmup
     from workbench.scenario import Scenario
 
-    monkeypatch.setattr(warmup, "_run_steps", lambda base: time.sleep(0.5))
+    monkeypatch.setattr(warmup, "_compile", lambda base: time.sleep(0.5))
     warmup.warm_up(Scenario(), notice_after_s=0.05)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("compiling kernels, once per machine")
-    monkeypatch.setattr(warmup, "_run_steps", lambda base: None)
+    monkeypatch.setattr(warmup, "_compile", lambda base: None)
     warmup.warm_up(Scenario(), notice_after_s=0.5)
     assert capsys.readouterr().err == ""
 
     def broken(base):
         raise RuntimeError("no plant")
 
-    monkeypatch.setattr(warmup, "_run_steps", broken)
+    monkeypatch.setattr(warmup, "_compile", broken)
     warmup.warm_up(Scenario(), notice_after_s=0.5)  # each episode reports its own failure
     assert capsys.readouterr().err == ""
+
+
+def test_a_warm_cache_starts_no_compile_helper() -> None:
+    """The warm-up forks its helper only for kernels numba has not cached for their current source."""
+    import workbench.compare.warmup as warmup
+    from workbench.control.kernels.hierarchy import control
+    from workbench.references.shaping import compiled_shaper_step
+    from workbench.scenario import Scenario
+    from workbench.sim.closed_loop import _diverged, _record
+
+    warmup.warm_up(Scenario())
+    assert warmup._cached((control, _record, compiled_shaper_step(), _diverged))
+    assert warmup._start_helper(Scenario()) is None
+    assert not warmup._cached((object(),))  # not a numba dispatcher: taken for cold
 
 
 @pytest.mark.slow

@@ -7,13 +7,22 @@ few steps of the closed loop on the comparison's base scenario, the forked child
 the compiled code.  A cold cache is told by timing: loading compiled kernels takes a fraction
 of a second, compiling them tens of seconds, so the notice is printed only past
 :data:`NOTICE_AFTER_S`.
+
+On a cold cache the compile is split over two processes: this one compiles the controller's
+kernel (:func:`_compile_controller`: one step of the fast controller, ~14 s cold), while a forked
+helper compiles the loop's own kernels -- the compiled shaping, the record, the divergence
+check (~2 s cold) -- by a few steps under the clear controller, which does not touch the fast
+controller's kernel.  Then the warm-up steps run here and load what the helper cached.  Each
+kernel is still compiled once; one that the helper did not finish is compiled here.
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
 import sys
 import threading
-from typing import TextIO
+from typing import Any, TextIO
 
 from workbench.scenario import Scenario
 
@@ -24,12 +33,80 @@ NOTICE_AFTER_S = 1.5
 WARMUP_STEPS = 5
 
 
-def _run_steps(base: Scenario) -> None:
+#: how long the warm-up waits for its helper before compiling what is left itself [s]
+HELPER_WAIT_S = 120.0
+
+
+def _run_steps(base: Scenario, impl: str = "fast") -> None:
+    from workbench.control import make_controller
+    from workbench.plant.model import Plant, PlatformLimits
     from workbench.references.builtins import Hold
     from workbench.sim.runner import Episode
 
-    episode = Episode(base.replace(duration_s=WARMUP_STEPS * 1e-3))
-    episode.run(Hold(), "warm-up")
+    sc = base.replace(duration_s=WARMUP_STEPS * 1e-3)
+    plant = Plant.load(platform_limits=PlatformLimits(sc.platform_force_N, sc.platform_torque_Nm))
+    Episode(sc, plant, make_controller(plant, mode=sc.mode, impl=impl)).run(Hold(), "warm-up")
+
+
+def _compile_controller(base: Scenario) -> None:
+    """One step of the fast controller at the base scenario's initial state: its kernel, nothing of the loop's."""
+    from workbench.control import TaskReference
+    from workbench.plant.model import Q5, Q7
+    from workbench.sim.closed_loop import ClosedLoop
+    from workbench.sim.runner import Episode
+
+    episode = Episode(base)
+    q = episode.initial_state()
+    loop = ClosedLoop(episode.plant, episode.controller)
+    loop.reset(q)
+    loop.step(TaskReference.elbows(float(q[Q5]), float(q[Q7])))
+
+
+def _helper(base: Scenario) -> None:
+    """The forked helper: the loop's kernels under the clear controller (exit code 0 when done)."""
+    from workbench.compare.children import _quiet_child
+
+    _quiet_child()
+    try:
+        _run_steps(base, impl="clear")
+    except BaseException:
+        os._exit(1)
+
+
+def _cached(kernels: tuple[Any, ...]) -> bool:
+    """Whether numba's disk cache holds each of ``kernels`` for its current source (numba's own index;
+    ``False`` where that cannot be read)."""
+    try:
+        return all(bool(k._cache._cache_file._load_index()) for k in kernels)
+    except Exception:  # another numba: take the cache for cold (a helper costs ~0.3 s, never a result)
+        return False
+
+
+def _start_helper(base: Scenario) -> Any:
+    """The helper process, forked where the loop's kernels are not cached yet (else ``None``)."""
+    from workbench.control.kernels.hierarchy import control
+    from workbench.references.shaping import compiled_shaper_step
+    from workbench.sim.closed_loop import _diverged, _record
+
+    if "fork" not in mp.get_all_start_methods() or _cached((control, _record, compiled_shaper_step(), _diverged)):
+        return None
+    proc = mp.get_context("fork").Process(target=_helper, args=(base,), daemon=True)
+    proc.start()
+    return proc
+
+
+def _compile(base: Scenario) -> None:
+    """The controller's kernel here, the loop's in a helper where they are not cached, then the warm-up steps."""
+    helper = _start_helper(base)
+    try:
+        _compile_controller(base)
+        if helper is not None:
+            helper.join(HELPER_WAIT_S)
+        _run_steps(base)
+    finally:
+        if helper is not None and helper.is_alive():
+            helper.kill()
+            helper.join()
 
 
 def warm_up(base: Scenario, stream: TextIO | None = None, notice_after_s: float = NOTICE_AFTER_S) -> None:
@@ -47,7 +124,7 @@ def warm_up(base: Scenario, stream: TextIO | None = None, notice_after_s: float 
     timer.daemon = True
     timer.start()
     try:
-        _run_steps(base)
+        _compile(base)
     except Exception:  # the episodes report it (a missing model, a broken controller)
         pass
     finally:
