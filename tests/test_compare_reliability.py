@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -21,6 +22,7 @@ STATUS_REFERENCES = '''
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -526,7 +528,7 @@ def test_the_compile_notice_is_one_line_and_only_when_it_takes_long(monkeypatch,
     assert capsys.readouterr().err == ""
 
 
-def test_a_warm_cache_starts_no_compile_helper() -> None:
+def test_a_warm_cache_starts_no_compile_helper(monkeypatch) -> None:
     """The warm-up forks its helper only for kernels numba has not cached for their current source."""
     import workbench.compare.warmup as warmup
     from workbench.control.kernels.hierarchy import control
@@ -536,8 +538,18 @@ def test_a_warm_cache_starts_no_compile_helper() -> None:
 
     warmup.warm_up(Scenario())
     assert warmup._cached((control, _record, compiled_shaper_step(), _diverged))
-    assert warmup._start_helper(Scenario()) is None
+    assert warmup._start_helper(Scenario(), own_threads=threading.active_count() - 1) is None
     assert not warmup._cached((object(),))  # not a numba dispatcher: taken for cold
+    # nor from a process running threads of others (their locks would be copied half-held)
+    monkeypatch.setattr(warmup, "_cached", lambda kernels: False)
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    try:
+        assert warmup._start_helper(Scenario(), own_threads=threading.active_count() - 2) is None
+    finally:
+        stop.set()
+        other.join()
 
 
 @pytest.mark.slow

@@ -82,13 +82,19 @@ def _cached(kernels: tuple[Any, ...]) -> bool:
         return False
 
 
-def _start_helper(base: Scenario) -> Any:
-    """The helper process, forked where the loop's kernels are not cached yet (else ``None``)."""
+def _start_helper(base: Scenario, own_threads: int = 1) -> Any:
+    """The helper process, forked where the loop's kernels are not cached yet (else ``None``).
+
+    Not from a process running threads of others (a Dask worker's, say; ``own_threads``: this
+    warm-up's notice timer): a fork copies their locks in whatever state they are.
+    """
     from workbench.control.kernels.hierarchy import control
     from workbench.references.shaping import compiled_shaper_step
     from workbench.sim.closed_loop import _diverged, _record
 
-    if "fork" not in mp.get_all_start_methods() or _cached((control, _record, compiled_shaper_step(), _diverged)):
+    if "fork" not in mp.get_all_start_methods() or threading.active_count() > 1 + own_threads:
+        return None
+    if _cached((control, _record, compiled_shaper_step(), _diverged)):
         return None
     proc = mp.get_context("fork").Process(target=_helper, args=(base,), daemon=True)
     proc.start()
@@ -97,7 +103,7 @@ def _start_helper(base: Scenario) -> Any:
 
 def _compile(base: Scenario) -> None:
     """The controller's kernel here, the loop's in a helper where they are not cached, then the warm-up steps."""
-    helper = _start_helper(base)
+    helper = _start_helper(base, own_threads=1)
     try:
         _compile_controller(base)
         if helper is not None:
