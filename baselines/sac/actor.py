@@ -169,13 +169,6 @@ class Actor:
                 raise ArchiveError(f"layer sizes {w.shape} then {w_next.shape} do not chain")
         return cls(hidden, mu, np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32))
 
-    @classmethod
-    def from_sb3(cls, model: Any) -> Actor:
-        """The actor of a live SB3 SAC model (training evaluates its candidates with this)."""
-        state = {k: v.detach().cpu().numpy() for k, v in model.policy.state_dict().items() if k.startswith("actor.")}
-        space = model.action_space
-        return cls.from_state_dict(state, space.low, space.high)
-
 
 class SB3Actor:
     """The same interface over SB3's ``predict``: for policies :class:`Actor` does not represent."""

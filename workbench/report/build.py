@@ -20,7 +20,7 @@ from workbench.report.filmstrip import filmstrip_pages
 from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, footer, frames_ok
 from workbench.report.headline import bars_page
 from workbench.report.overlays import overlay_page
-from workbench.report.parallel import MAX_PARTS, can_fork, write_parallel
+from workbench.report.parallel import can_fork, write_parallel
 from workbench.report.phase import PHASE_TITLE, phase_page_count, phase_pages
 from workbench.report.tables import table_page_count, table_pages
 from workbench.report.title import title_page
@@ -143,9 +143,9 @@ def write_pdf(path: str | Path, pages: Iterable[Figure], title: str, subject: st
 
 
 def report_parts(result: CompareResult) -> int:
-    """How many processes draw the report: the comparison's ``jobs`` (at most :data:`~parallel.MAX_PARTS`),
-    1 where processes cannot be forked."""
-    return min(result.config.jobs, MAX_PARTS) if can_fork() else 1
+    """How many processes draw the report: the comparison's ``jobs`` (:func:`~parallel.write_parallel` caps
+    it at :data:`~parallel.MAX_PARTS`), 1 where processes cannot be forked."""
+    return result.config.jobs if can_fork() else 1
 
 
 def build_report(result: CompareResult, path: str | Path, parts: int | None = None) -> int:

@@ -73,15 +73,15 @@ def merge(parts: Sequence[tuple[Path, Sequence[int]]], path: Path, metadata: dic
     from pypdf import PdfReader, PdfWriter
 
     pages: dict[int, Any] = {}
-    for part, indices in parts:
-        reader = PdfReader(part)
+    readers = [PdfReader(part) for part, _ in parts]
+    for reader, (part, indices) in zip(readers, parts, strict=True):
         if len(reader.pages) != len(indices):
             raise RuntimeError(f"report part {part.name}: {len(reader.pages)} pages, expected {len(indices)}")
         pages.update(zip(indices, reader.pages, strict=True))
     writer = PdfWriter()
     for i in sorted(pages):
         writer.add_page(pages[i])
-    info = PdfReader(parts[0][0]).metadata or {}
+    info = readers[0].metadata or {}
     writer.add_metadata({k: v for k, v in info.items() if k != "/Producer"})
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         writer.write(fh)
