@@ -1,5 +1,5 @@
-"""The ``workbench`` command line (``workbench.cli:main``)."""
+"""The ``workbench`` command line (the console script ``workbench.cli:entry``; :func:`main` in-process)."""
 
-from workbench.cli.main import main
+from workbench.cli.main import entry, main
 
-__all__ = ["main"]
+__all__ = ["entry", "main"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import gc
 import importlib
 import re
 import sys
@@ -149,5 +150,19 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The ``workbench`` console script: :func:`main`, then exit without collecting the heap.
+
+    At exit the interpreter runs a full garbage collection over everything still alive (after a
+    comparison: numba's, matplotlib's and the report's objects, ~0.7 s here) only to free memory
+    the operating system frees anyway.  Frozen, the heap is left out of it; the outputs are all
+    written and closed by then.  (Not in :func:`main`: a test calling it in-process keeps collecting.)
+    """
+    code = main()
+    sys.stdout.flush()
+    gc.freeze()
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
+    entry()

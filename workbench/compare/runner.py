@@ -58,15 +58,19 @@ def add_optimality_gaps(episodes: Sequence[EpisodeOutcome]) -> None:
 
 def run(config: CompareConfig, staging: Path) -> CompareResult:
     """Run every episode (and the analysis and frames) with outputs under ``staging``."""
-    import workbench.analysis.metrics  # noqa: F401
-    import workbench.sim  # noqa: F401  (imported here once, inherited by the forked children)
-
     t0 = time.perf_counter()
-    refs = resolve_references(config.references)
-    if any(r.error is None for r in refs):
-        warm_up(config.base)  # compile here, once: the forked episodes inherit it and time none of it
-    scheduler = Scheduler(config, staging, refs)
-    scheduler.run()
+    renders = Scheduler.render_pool(config, staging)  # its start-up runs beside this process's own
+    try:
+        import workbench.analysis.metrics  # noqa: F401
+        import workbench.sim  # noqa: F401  (imported here once, inherited by the forked children)
+
+        refs = resolve_references(config.references)
+        if any(r.error is None for r in refs):
+            warm_up(config.base)  # compile here, once: the forked episodes inherit it and time none of it
+        scheduler = Scheduler(config, staging, refs, renders)
+        scheduler.run()
+    finally:
+        renders.kill()
     add_optimality_gaps(scheduler.episodes)
     for e in scheduler.episodes:
         e.metrics = e.metrics.with_comparison(reference_spec=e.reference.spec,

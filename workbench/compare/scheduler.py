@@ -1,4 +1,4 @@
-"""Scheduling a comparison: up to ``jobs`` child processes busy, episodes first, then frames.
+"""Scheduling a comparison: up to ``jobs`` child processes busy with its episodes, its frames beside them.
 
 The episodes run in a pool of up to ``jobs`` worker processes (forked where the platform
 allows, so nothing is imported twice), each running one episode at a time, many in its life
@@ -8,8 +8,9 @@ worker is given, where it can, the episodes of a reference it already holds.  Wh
 in an episode -- an exception, a divergence, even a crash of the interpreter -- becomes that
 episode's ``status`` and ``reason`` and the others complete: a worker that dies takes only its
 current episode with it and the next episode gets a new worker.  The filmstrip frames (and
-``--video`` MP4s) are rendered by :mod:`workbench.sim.render` in child processes as soon as the
-episode they show has finished; the linearised analysis runs in a child beside the episodes.
+``--video`` MP4s) are rendered by render children started with the comparison
+(:mod:`workbench.compare.rendering`), each episode's as soon as it has finished; the linearised
+analysis runs in a child beside the episodes.
 
 Every episode has a wall-clock limit (:meth:`CompareConfig.episode_limit_s`) from when its
 worker takes it: past it the worker is killed and the episode marked ``timeout``.  The children
@@ -29,20 +30,19 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing.connection import wait as mp_wait
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-import workbench.sim.render as rendermod
 from workbench.analysis.metrics import EpisodeMetrics
 from workbench.compare.children import analysis_child, worker_main
 from workbench.compare.config import CompareConfig
 from workbench.compare.outputs import WORK_DIR
+from workbench.compare.rendering import RenderPool
 from workbench.compare.results import EpisodeOutcome, ReferenceInfo, RenderSummary
 from workbench.paper import PAPER_AMPLITUDE
+from workbench.sim.render import describe_backend
 
 
 def slug(text: str) -> str:
@@ -90,24 +90,26 @@ class _Worker:
 
 @dataclass
 class _Task:
-    kind: str  # "episode" | "analysis" | "render"
+    kind: str  # "episode" | "analysis"
     key: str
     start: Callable[[], Any]
-    handle: Any = None  # the process (analysis, render) or the _Worker (episode)
-    backend: str | None = None
+    handle: Any = None  # the process (analysis) or the _Worker (episode)
     episode: EpisodeOutcome | None = None
-    job_path: Path | None = None
     slot: int = 0
-    batch: list[_Task] = field(default_factory=list)  # a render child's jobs (one task per episode)
     started: float = 0.0  # time.monotonic() at its start
     limit_s: float = math.inf  # wall-clock limit
     killed: bool = False  # by us (its time limit)
 
 
 class Scheduler:
-    """Keeps up to ``jobs`` child processes busy: episodes first, then frames."""
+    """Keeps up to ``jobs`` child processes busy with the episodes and the analysis; the frames beside them.
 
-    def __init__(self, config: CompareConfig, staging: Path, refs: list[ReferenceInfo]) -> None:
+    ``renders``: the comparison's render children, started before the references were resolved
+    (:meth:`render_pool`); by default started here.
+    """
+
+    def __init__(self, config: CompareConfig, staging: Path, refs: list[ReferenceInfo],
+                 renders: RenderPool | None = None) -> None:
         self.config = config
         self.staging = staging
         self.work = staging / WORK_DIR
@@ -120,17 +122,23 @@ class Scheduler:
         self.ctx = mp.get_context("fork" if "fork" in methods else "spawn")
         self.episodes: list[EpisodeOutcome] = []
         self.pending: list[_Task] = []
-        self.render_pending: list[_Task] = []
         self.running: list[_Task] = []
         self.workers: list[_Worker] = []
         self.analysis: dict[str, Any] | None = None
-        self.render = RenderSummary(requested=config.render)
-        self.backends = rendermod.candidate_backends()
+        self.renders = renders if renders is not None else self.render_pool(config, staging)
+        self.render = self.renders.summary
         self.progress = None
         self.done_sim = 0.0
         self.total_sim = 0.0
         self.bar: Any = None
         self._last_draw = 0.0
+
+    @classmethod
+    def render_pool(cls, config: CompareConfig, staging: Path) -> RenderPool:
+        """The render children of a comparison with outputs under ``staging``, the first one started."""
+        pool = RenderPool(config, staging / WORK_DIR, RenderSummary(requested=config.render), cls._check_interrupted)
+        pool.start()
+        return pool
 
     # ---- building the task list
     def plan(self) -> None:
@@ -263,7 +271,7 @@ class Scheduler:
         if res.get("ok"):
             e.metrics = EpisodeMetrics.from_dict(res["metrics"])
             e.trace_path = self.staging / "traces" / f"{e.stem}.npz"
-            self._queue_render(e)
+            self.renders.submit(e)
         else:
             e.metrics = EpisodeMetrics.failed(e.reference.name, e.scenario, res.get("status", "failed"),
                                               res.get("reason", ""), PAPER_AMPLITUDE)
@@ -276,80 +284,6 @@ class Scheduler:
         """A child killed by an interrupting signal we did not send ends the run (nothing is installed)."""
         if code is not None and code < 0 and -code in INTERRUPTS:
             raise EpisodeInterrupted(f"{what} was killed by {_signal_name(-code)}")
-
-    def _queue_render(self, e: EpisodeOutcome) -> None:
-        cfg = self.config
-        if not cfg.render or self.render.unavailable:
-            return
-        want_stills = e.scenario_index == 0
-        if not (want_stills or cfg.video):
-            return
-        job = rendermod.RenderJob(
-            trace=str(e.trace_path),
-            times=list(cfg.filmstrip_times) if want_stills else [],
-            frames_out=str(self.work / f"{e.stem}.frames.npz") if want_stills else None,
-            video_out=str(self.staging / "videos" / f"{e.stem}.mp4") if cfg.video else None)
-        job_path = self.work / f"{e.stem}.render.json"
-        job.write(job_path)
-        self.render_pending.append(_Task("render", e.stem, lambda: None, episode=e, job_path=job_path))
-
-    def _render_batch(self) -> _Task:
-        """The queued render jobs shared out over the free slots: one child takes several (one start-up)."""
-        free = max(1, self.config.jobs - len(self.running))
-        size = -(-len(self.render_pending) // free)
-        batch, self.render_pending = self.render_pending[:size], self.render_pending[size:]
-        return _Task("render", ",".join(t.key for t in batch), lambda: None, episode=batch[0].episode, batch=batch)
-
-    def _start_render(self, task: _Task) -> bool:
-        if self.render.unavailable:
-            return False
-        backend = self.render.backend or next((b for b in self.backends if b not in self.render.failures), None)
-        if backend is None:
-            return False
-        task.backend = backend
-        task.handle = rendermod.start([t.job_path for t in task.batch], backend)  # type: ignore[misc]
-        return True
-
-    def _finish_render(self, task: _Task) -> None:
-        proc = task.handle
-        err = proc.stderr.read() if proc.stderr else ""
-        proc.stderr and proc.stderr.close()
-        assert task.backend is not None
-        episodes = [t.episode for t in task.batch if t.episode is not None]
-        if task.killed:
-            for e in episodes:
-                e.render_error = f"rendering took longer than {task.limit_s:g} s (stopped)"
-            return
-        self._check_interrupted(proc.returncode, f"the rendering of {', '.join(e.stem for e in episodes)}")
-        if proc.returncode == rendermod.EXIT_NO_GL and self.render.backend is None:
-            self.render.failures[task.backend] = rendermod.last_line(err)
-            if all(b in self.render.failures for b in self.backends):
-                self.render.unavailable = "; ".join(f"{b}: {why}" for b, why in self.render.failures.items())
-                self.render_pending.clear()
-            else:
-                self.render_pending[:0] = task.batch  # again, with the next backend
-            return
-        rendered = False
-        for t in task.batch:
-            e = t.episode
-            assert e is not None and t.job_path is not None
-            failed = rendermod.error_path(t.job_path)
-            if failed.exists():
-                e.render_error = failed.read_text().strip()
-                continue
-            if proc.returncode != 0:  # one job, or the child died: what it wrote before is kept
-                job = rendermod.RenderJob.read(t.job_path)
-                wrote = [Path(f).exists() for f in (job.frames_out, job.video_out) if f]
-                if len(task.batch) == 1 or not wrote or not all(wrote):
-                    e.render_error = rendermod.last_line(err)
-                    continue
-            rendered = True
-            frames_out = self.work / f"{e.stem}.frames.npz"
-            if frames_out.exists():
-                with np.load(frames_out) as z:
-                    e.frames = {k: np.asarray(z[k]) for k in z.files}
-        if rendered:
-            self.render.backend = task.backend
 
     def _finish(self, task: _Task) -> None:
         if task.kind == "episode":
@@ -364,14 +298,10 @@ class Scheduler:
                 self._check_interrupted(task.handle.exitcode, "the analysis")
                 res = {"ok": False, "reason": f"the analysis process exited with code {task.handle.exitcode}"}
             self.analysis = res.get("analysis") if res.get("ok") else {"error": res.get("reason", "")}
-        else:
-            self._finish_render(task)
 
     # ---- the loop
     def _done(self, task: _Task) -> bool:
         h = task.handle
-        if task.kind == "render":
-            return h.poll() is not None
         if task.kind == "episode":  # answered (or its pipe closed), or the worker is gone
             return h.conn.poll() or h.process.exitcode is not None
         return h.exitcode is not None
@@ -400,33 +330,30 @@ class Scheduler:
                         disable=None if self.config.progress else True, leave=True, dynamic_ncols=True,
                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
                                    "[{elapsed}<{remaining}{postfix}]")
-        render_t0: float | None = None
+        renders = self.renders
         try:
-            while self.pending or self.render_pending or self.running:
-                while len(self.running) < self.config.jobs and (self.pending or self.render_pending):
-                    if self.pending:
-                        if self.pending[0].kind == "episode":
-                            task = self._start_episode()
-                        else:
-                            task = self.pending.pop(0)
-                            task.handle = task.start()
+            while self.pending or self.running or renders.busy:
+                while len(self.running) < self.config.jobs and self.pending:
+                    if self.pending[0].kind == "episode":
+                        task = self._start_episode()
                     else:
-                        task = self._render_batch()
-                        if not self._start_render(task):
-                            continue
-                        task.limit_s = self.config.helper_limit_s(task.episode.scenario)  # type: ignore[union-attr]
-                        render_t0 = render_t0 or time.perf_counter()
+                        task = self.pending.pop(0)
+                        task.handle = task.start()
                     task.started = time.monotonic()
                     self.running.append(task)
-                if not self.running:
+                if not any(t.kind == "episode" for t in self.pending + self.running):
+                    renders.close()  # no episode is left to give it a job
+                if not self.pending:  # the free slots can take render children for a long queue
+                    renders.grow(1 + self.config.jobs - len(self.running))
+                if not self.running and not renders.busy:
                     break
                 now = time.monotonic()
                 wait_s = min([0.25] + [max(0.0, t.started + t.limit_s - now) for t in self.running])
-                handles: list[Any] = []
+                handles: list[Any] = renders.handles()
                 for t in self.running:
                     if t.kind == "episode":
                         handles += [t.handle.conn, t.handle.process.sentinel]
-                    elif t.kind != "render":
+                    else:
                         handles.append(t.handle.sentinel)
                 if handles:
                     mp_wait(handles, timeout=wait_s)
@@ -435,19 +362,20 @@ class Scheduler:
                 self._stop_overdue()
                 for task in [t for t in self.running if self._done(t)]:
                     self.running.remove(task)
-                    if task.kind not in ("render", "episode"):
+                    if task.kind != "episode":
                         task.handle.join()
                     self._finish(task)
+                renders.poll()
                 self._retire_idle()
                 self._update_bar()
         finally:
             self._kill_all(self.running)
             self._stop_workers()
+            renders.kill()
             self.bar.close()
-        if render_t0 is not None:
-            self.render.wall_s = time.perf_counter() - render_t0
+        self.render.wall_s = renders.wall_s
         if self.render.backend:
-            self.render.backend_description = rendermod.describe_backend(self.render.backend)
+            self.render.backend_description = describe_backend(self.render.backend)
 
     def _stop_overdue(self) -> None:
         """Kill every child past its time limit (an episode's worker); it is then finished as ``timeout``."""
@@ -460,10 +388,7 @@ class Scheduler:
                     proc.kill()  # SIGKILL: a reference may ignore or handle anything gentler
                 except Exception:  # already gone
                     pass
-                if task.kind == "render":
-                    proc.wait()
-                else:
-                    proc.join()
+                proc.join()
 
     def _stop_workers(self) -> None:
         """At the end (or on an error): the idle workers are told to stop, any still there after 5 s killed."""
@@ -489,16 +414,9 @@ class Scheduler:
         for task in tasks:
             h = task.handle.process if task.kind == "episode" else task.handle
             try:
-                if task.kind == "render":
-                    try:
-                        h.wait(timeout=max(0.0, deadline - time.monotonic()))
-                    except Exception:
-                        h.kill()
-                        h.wait()
-                else:
-                    h.join(timeout=max(0.0, deadline - time.monotonic()))
-                    if h.exitcode is None:
-                        h.kill()
-                        h.join()
+                h.join(timeout=max(0.0, deadline - time.monotonic()))
+                if h.exitcode is None:
+                    h.kill()
+                    h.join()
             except Exception:  # already gone
                 pass

@@ -3,9 +3,11 @@
 Nearly all of a report's time is matplotlib drawing and writing its pages (180 axes in the
 default comparison's 24 pages), one page family after another on one core.  Here the page
 families (:func:`~workbench.report.build.page_families`) are shared out over ``parts``
-processes, longest first to the least loaded: this process draws the first share, forked
-children the others, each into a PDF of its own with the pages' global numbers in their
-footers; the parts are then merged in page order into ``path``, atomically.  A child that
+processes, longest first to the least loaded: each share is drawn by a forked child into a PDF
+of its own, with the pages' global numbers in their footers, and this process merges the parts
+in page order into ``path``, atomically.  This process draws none: its heap stays free of the
+pages' objects, which a child drops for nothing (it exits) and this one by a collection (~0.4 s
+for a comparison's report).  A child that
 fails or dies has its share drawn here afterwards (a report is never short of a page); where
 ``fork`` is missing, or ``parts`` is 1, the report is drawn as before, in this process alone.
 """
@@ -103,11 +105,10 @@ def write_parallel(path: str | Path, families: Sequence[Any], provenance: Any, m
         files = [Path(tmp) / f"part{k}.pdf" for k in range(len(shares))]
         ctx = mp.get_context("fork")
         children = [ctx.Process(target=_child, args=(families, share, offsets, provenance, f, metadata, draw, save),
-                                daemon=True) for share, f in zip(shares[1:], files[1:], strict=True)]
+                                daemon=True) for share, f in zip(shares, files, strict=True)]
         try:
             for child in children:
                 child.start()
-            _draw(families, shares[0], offsets, provenance, files[0], metadata, draw, save)
             for child in children:
                 child.join()
         finally:
@@ -115,7 +116,7 @@ def write_parallel(path: str | Path, families: Sequence[Any], provenance: Any, m
                 if child.is_alive():
                     child.kill()
                     child.join()
-        for child, share, f in zip(children, shares[1:], files[1:], strict=True):
+        for child, share, f in zip(children, shares, files, strict=True):
             if child.exitcode != 0:  # drawn here: the same pages, or the failure with its traceback
                 _draw(families, share, offsets, provenance, f, metadata, draw, save)
         pages = [[offsets[i] + j for i in share for j in range(len(families[i].titles))] for share in shares]

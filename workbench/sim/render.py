@@ -12,7 +12,8 @@ and optionally an MP4.  The child exits with :data:`EXIT_NO_GL` and one line on 
 no GL context can be made, so the caller can try the next backend.  One child may take several
 jobs (``python -m workbench.sim.render JOB.json ...``: one interpreter, one GL context and one
 scene per frame size for all of them); a job that fails leaves its one-line reason in
-:func:`error_path` and the others go on.
+:func:`error_path` and the others go on.  A child may also be started before its jobs exist
+and take them as they come (:func:`serve`; the comparison's :mod:`workbench.compare.rendering`).
 """
 
 from __future__ import annotations
@@ -84,16 +85,27 @@ def frame_indices(t: np.ndarray, times: Sequence[float], dt: float = 1e-3) -> li
     return out
 
 
-def start(job_path: Path | Sequence[Path], backend: str) -> subprocess.Popen:
-    """Start the render child for ``job_path`` (or several jobs, in one child) with ``MUJOCO_GL=backend``."""
+def _env(backend: str) -> dict[str, str]:
     env = dict(os.environ, MUJOCO_GL=backend)
     if backend == "osmesa":
         env.setdefault("PYOPENGL_PLATFORM", "osmesa")
     elif backend == "egl":
         env.setdefault("PYOPENGL_PLATFORM", "egl")
+    return env
+
+
+def start(job_path: Path | Sequence[Path], backend: str) -> subprocess.Popen:
+    """Start the render child for ``job_path`` (or several jobs, in one child) with ``MUJOCO_GL=backend``."""
     paths = [job_path] if isinstance(job_path, (str, Path)) else list(job_path)
-    return subprocess.Popen([sys.executable, "-m", "workbench.sim.render", *map(str, paths)], env=env,
+    return subprocess.Popen([sys.executable, "-m", "workbench.sim.render", *map(str, paths)], env=_env(backend),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def serve(backend: str, stderr: Any) -> subprocess.Popen:
+    """Start a serving render child (:data:`SERVE`) with ``MUJOCO_GL=backend``; its stderr goes to ``stderr``
+    (a file: a pipe nobody reads until the end could fill)."""
+    return subprocess.Popen([sys.executable, "-m", "workbench.sim.render", SERVE], env=_env(backend),
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=stderr, text=True, bufsize=1)
 
 
 def error_path(job_path: str | Path) -> Path:
@@ -258,17 +270,43 @@ def _video(job: RenderJob, t: np.ndarray, q: np.ndarray) -> None:
         tmp.unlink(missing_ok=True)
 
 
+#: ``python -m workbench.sim.render -``: the jobs' paths come on stdin, one a line, until it closes
+SERVE = "-"
+#: what a serving child writes on stdout: once it can render, then after each job (its path follows);
+#: and the line on its stdin that ends it (as EOF does)
+READY, DONE, END = "ready", "done", "end"
+
+
+def _job_paths(argv: list[str]) -> Any:
+    """The job paths of ``argv``, or, serving (``argv == [SERVE]``), each line of stdin as it comes."""
+    if argv != [SERVE]:
+        yield from argv
+        return
+    for line in sys.stdin:
+        if line.strip() == END:
+            return
+        if line.strip():
+            yield line.strip()
+
+
 def child_main(argv: list[str]) -> int:
-    """Entry of ``python -m workbench.sim.render JOB.json [JOB.json ...]``.
+    """Entry of ``python -m workbench.sim.render JOB.json [JOB.json ...]``, or ``... -`` (serving).
 
     One job: exit code 0, or 1 with its one-line reason on stderr.  Several: each in turn, a
     failure's reason written to its :func:`error_path` (and the last one on stderr, exit code 1).
     Either way :data:`EXIT_NO_GL` when no GL context can be made (nothing was rendered).
+
+    Serving (:data:`SERVE`): the child starts before there is anything to render -- the imports,
+    the GL context and the default scene with its first frame, about a second, done while the
+    episodes run -- writes :data:`READY` on stdout, then takes the job paths from stdin as they
+    come, writing ``done PATH`` after each (a failure's reason in its :func:`error_path`), and
+    exits at the line :data:`END` (or when stdin closes).
     """
     if not argv:
-        sys.stderr.write("usage: python -m workbench.sim.render JOB.json [JOB.json ...]\n")
+        sys.stderr.write("usage: python -m workbench.sim.render JOB.json [JOB.json ...] | -\n")
         return 2
-    jobs = [RenderJob.read(Path(a)) for a in argv]
+    serving = argv == [SERVE]
+    jobs = {} if serving else {a: RenderJob.read(Path(a)) for a in argv}
     try:
         import mujoco
 
@@ -284,8 +322,14 @@ def child_main(argv: list[str]) -> int:
     scenes = _Scenes()
     failed = None
     try:
-        for path, job in zip(argv, jobs, strict=True):
+        if serving:  # the default scene and its first frame (shaders, buffers) before the first job
+            default = RenderJob(trace="")
+            scene = scenes.get(default.model, default.width, default.height, default.camera)
+            scene.frame(scene.model.qpos0)
+            print(READY, flush=True)
+        for path in _job_paths(argv):
             try:
+                job = jobs[path] if path in jobs else RenderJob.read(Path(path))
                 tr = Trace.load(job.trace)  # either layout (a compact trace's columns are encoded)
                 t, q = tr.t, tr.q
                 if job.frames_out:
@@ -294,8 +338,10 @@ def child_main(argv: list[str]) -> int:
                     _video(job, t, q)
             except Exception as exc:  # one line for the report
                 failed = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-                if len(jobs) > 1:
+                if serving or len(jobs) > 1:
                     error_path(path).write_text(failed + "\n")
+            if serving:
+                print(f"{DONE} {path}", flush=True)
     finally:
         scenes.close()
     if failed is not None:
