@@ -562,3 +562,29 @@ def test_a_cold_cache_is_compiled_once_outside_every_episode(tmp_path) -> None:
     assert r.stderr.count("compiling kernels, once per machine") == 1
     for rec in json.loads((tmp_path / "out" / "metrics.json").read_text()):
         assert rec["wall_s"] < 5.0, rec["wall_s"]
+
+
+_REQUESTED = """
+import json
+import workbench.compare.warmup as warmup
+import workbench.control.kernels.hierarchy as H
+from workbench.scenario import Scenario
+
+declared = H.late_callees()
+H.late_callees = lambda: []  # the helper compiles none of them: control compiles what it calls
+warmup._compile(Scenario())
+def requested(kernel):
+    return {repr(key[0]) for key in kernel._cache._cache_file._load_index()}  # numba's index: (types, ...)
+print(json.dumps([repr(tuple(sig)) in requested(kernel) for kernel, sig in declared]))
+"""
+
+
+@pytest.mark.slow
+def test_the_helper_compiles_the_argument_types_the_controller_kernel_calls_its_callees_with(tmp_path) -> None:
+    """Each of ``late_callees``' signatures is one that ``control``, compiled cold alone, asked for: the parent's
+    compile finds the helper's in the cache instead of compiling another specialisation."""
+    env = os.environ | {"NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    r = subprocess.run([sys.executable, "-c", _REQUESTED], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    found = json.loads(r.stdout.strip().splitlines()[-1])
+    assert found and all(found), found

@@ -9,11 +9,14 @@ of a second, compiling them tens of seconds, so the notice is printed only past
 :data:`NOTICE_AFTER_S`.
 
 On a cold cache the compile is split over two processes: this one compiles the controller's
-kernel (:func:`_compile_controller`: one step of the fast controller, ~14 s cold), while a forked
-helper compiles the loop's own kernels -- the compiled shaping, the record, the divergence
-check (~2 s cold) -- by a few steps under the clear controller, which does not touch the fast
-controller's kernel.  Then the warm-up steps run here and load what the helper cached.  Each
-kernel is still compiled once; one that the helper did not finish is compiled here.
+kernel (:func:`_compile_controller`: one step of the fast controller, ~10 s cold), while a forked
+helper compiles the callees that kernel reaches last
+(:func:`~workbench.control.kernels.hierarchy.late_callees`, ~3 s: the parent's compile then
+loads them from numba's disk cache) and the loop's own kernels -- the compiled shaping, the
+record, the divergence check (~2 s cold) -- by a few steps under the clear controller, which
+does not touch the fast controller's kernel.  Then the warm-up steps run here and load what the
+helper cached.  Each kernel is still compiled once; one that the helper did not finish in time
+is compiled here.
 """
 
 from __future__ import annotations
@@ -63,11 +66,15 @@ def _compile_controller(base: Scenario) -> None:
 
 
 def _helper(base: Scenario) -> None:
-    """The forked helper: the loop's kernels under the clear controller (exit code 0 when done)."""
+    """The forked helper: the controller kernel's last callees, then the loop's kernels under the clear
+    controller (exit code 0 when done)."""
     from workbench.compare.children import _quiet_child
+    from workbench.control.kernels.hierarchy import late_callees
 
     _quiet_child()
     try:
+        for kernel, signature in late_callees():  # from the end: the parent's compile reaches them last
+            kernel.compile(signature)
         _run_steps(base, impl="clear")
     except BaseException:
         os._exit(1)

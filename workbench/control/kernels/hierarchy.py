@@ -16,6 +16,7 @@ step saved, the results unchanged bit for bit).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -79,7 +80,7 @@ from workbench.control.layout import (
     S_S,
     S_WL,
 )
-from workbench.plant.model import Q2
+from workbench.plant.model import NV, Q2
 from workbench.plant.tasks import M1, M2, TASK2_JOINTS
 
 _TASK2 = np.array(TASK2_JOINTS, dtype=np.int64)
@@ -405,4 +406,29 @@ def control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.nda
     return status, cond, kappa_f
 
 
-__all__ = ["control"]
+def late_callees() -> list[tuple[Any, tuple[Any, ...]]]:
+    """The kernels :func:`control` calls last, last first, each with the argument types it calls it with.
+
+    A cold compile of :func:`control` compiles its callees as its type inference reaches them, one
+    after the other; the warm-up's helper process compiles these meanwhile
+    (``workbench.compare.warmup``), from the end, so that ``control`` finds them in numba's disk
+    cache when it gets there (about 3 s of its ~10 s cold compile here; the callees before these
+    are reached by ``control`` before the helper could finish them).  The types are those of
+    the call sites above: C-contiguous arrays and the compile-time sizes ``nv = NV`` (a literal:
+    :func:`~workbench.control.kernels.newton_euler.topology`).  A type that did not match would be
+    compiled once more by ``control`` itself, never a wrong result; a test checks that none is.
+    """
+    from numba import types
+
+    nv = types.literal(NV)
+    v, m, t3, ti = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1], types.int64[::1]
+    return [
+        (_task_coriolis, (m, nv, m, m, v, v, v, v)),
+        (velocity_products, (ti, m, m, m, m, v, v, v, t3, m, v, v, v)),
+        (sigma_max, (m, nv, m, m, v, v)),
+        (lu_inverse, (m, nv, m, m)),
+        (back_rows, (m, nv, m, types.literal(M1), types.literal(M2))),  # the second of its two call sites
+    ]
+
+
+__all__ = ["control", "late_callees"]
