@@ -356,6 +356,9 @@ def table(r: dict[str, Any]) -> list[tuple[str, float | None, str]]:
     if rend:
         add(("  frames: render children, sum", sum(t["wall_s"] for t in rend),
              f"{len(rend)} children, wall {cmp_['render_wall_s']:.1f} s, MUJOCO_GL={cmp_['render_backend']}"))
+    elif cmp_.get("render_wall_s"):  # children started with the comparison, beside the episodes
+        add(("  frames: render children beside the rest", cmp_["render_wall_s"],
+             f"first start to last frame, MUJOCO_GL={cmp_['render_backend']}"))
     add(("  report (PDF)", cmp_["report_s"], "as compare draws it"))
     if cmp_.get("report_serial_s") is not None:
         add(("  report drawn by one process", cmp_["report_serial_s"], "by page family, drawing + writing:"))

@@ -3,8 +3,9 @@
 The episodes run in a pool of up to ``jobs`` worker processes (forked where the platform
 allows, so nothing is imported twice), each running one episode at a time, many in its life
 (:func:`~workbench.compare.children.worker_main`): a worker imports once and constructs each
-reference once (a policy is loaded once per worker; every episode gets a fresh copy), and a
-worker is given, where it can, the episodes of a reference it already holds.  Whatever happens
+reference once (a policy is loaded once per worker; every episode gets a fresh copy).  The
+episodes go longest first, as measured in the run (:meth:`Scheduler._next_episode`), to a worker
+that holds their reference where one is idle.  Whatever happens
 in an episode -- an exception, a divergence, even a crash of the interpreter -- becomes that
 episode's ``status`` and ``reason`` and the others complete: a worker that dies takes only its
 current episode with it and the next episode gets a new worker.  The filmstrip frames (and
@@ -124,6 +125,7 @@ class Scheduler:
         self.pending: list[_Task] = []
         self.running: list[_Task] = []
         self.workers: list[_Worker] = []
+        self.costs: dict[str, list[float]] = {}  # each reference's finished episodes' wall times [s]
         self.analysis: dict[str, Any] | None = None
         self.renders = renders if renders is not None else self.render_pool(config, staging)
         self.render = self.renders.summary
@@ -181,22 +183,32 @@ class Scheduler:
         self.workers.append(w)
         return w
 
+    def _expected_s(self, spec: str) -> float:
+        """What an episode of ``spec`` is expected to take [s]: the mean of its finished ones; ``inf`` where
+        none has started (its first is run early, to learn it), ``-1`` where one runs but none finished."""
+        done = self.costs.get(spec)
+        if done:
+            return sum(done) / len(done)
+        started = any(t.episode is not None and t.episode.reference.spec == spec for t in self.running)
+        return -1.0 if started else math.inf
+
     def _next_episode(self) -> tuple[_Task, _Worker]:
         """The pending episode to start and the worker for it (there is room for one more task).
 
-        An idle worker that holds the reference of a pending episode takes the first such;
-        otherwise the first episode of a reference no worker holds (else the first episode) goes
-        to an idle worker, the one holding least, or to a new one.
+        Longest first (the comparison then ends on short episodes, both cores busy to the end): the
+        first episode of each reference in the plan's order, to learn what its episodes take, then
+        those of the references whose episodes took longest (:meth:`_expected_s`).  It goes to an
+        idle worker that holds its reference (constructed there once), else to the idle one holding
+        least, or to a new one.
         """
         episodes = [t for t in self.pending if t.kind == "episode"]
-        idle = sorted((w for w in self.workers if w.task is None), key=lambda w: len(w.specs))
-        for w in idle:
-            for t in episodes:
-                if t.episode is not None and t.episode.reference.spec in w.specs:
-                    return t, w
-        held = {spec for w in self.workers for spec in w.specs}
-        task = next((t for t in episodes if t.episode is not None and t.episode.reference.spec not in held),
-                    episodes[0])
+        expected = {spec: self._expected_s(spec) for spec in {t.episode.reference.spec for t in episodes
+                                                              if t.episode is not None}}
+        order = {id(t): i for i, t in enumerate(episodes)}
+        task = max(episodes, key=lambda t: (expected[t.episode.reference.spec] if t.episode else -1.0,
+                                            -order[id(t)]))
+        spec = task.episode.reference.spec if task.episode is not None else None
+        idle = sorted((w for w in self.workers if w.task is None), key=lambda w: (spec not in w.specs, len(w.specs)))
         return task, (idle[0] if idle else self._spawn_worker())
 
     def _start_episode(self) -> _Task:
@@ -275,6 +287,7 @@ class Scheduler:
         else:
             e.metrics = EpisodeMetrics.failed(e.reference.name, e.scenario, res.get("status", "failed"),
                                               res.get("reason", ""), PAPER_AMPLITUDE)
+        self.costs.setdefault(e.reference.spec, []).append(time.monotonic() - task.started)
         self.done_sim += e.scenario.duration_s
         if self.progress is not None:
             self.progress[slot] = 0.0
