@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -249,12 +250,12 @@ LOG = Path(os.environ["WB_TEST_POOL_LOG"])
 
 
 class Counting:
-    """Logs, at the first call of each episode, its process, how many it has constructed and its own state."""
-
-    constructed = 0
+    """Logs, at the first call of each episode, its process, its class, how many of that class the process
+    has constructed and its own state."""
 
     def __init__(self):
-        Counting.constructed += 1
+        cls = type(self)
+        cls.made = cls.__dict__.get("made", 0) + 1
         self.calls = 0  # not reset by reset(): a fresh instance per episode shows 0 at each start
 
     def reset(self, scenario):
@@ -263,7 +264,7 @@ class Counting:
     def __call__(self, t, q, qdot):
         if self.calls == 0:
             with LOG.open("a") as fh:
-                fh.write(f"{os.getpid()} {Counting.constructed} {self.calls}\\n")
+                fh.write(f"{os.getpid()} {type(self).__name__} {type(self).made} {self.calls}\\n")
         self.calls += 1
         return 0.0, 0.0
 
@@ -299,7 +300,53 @@ def test_a_worker_runs_many_episodes_each_on_a_fresh_reference_and_a_crash_costs
     assert status == [("Counting", "ok")] * 3 + [("Crashes", "crashed")] * 3 + [("Later", "ok")] * 3
     assert all("code 7" in r["reason"] for r in m if r["status"] == "crashed")
     rows = [line.split() for line in log.read_text().splitlines()]
-    assert len(rows) == 6 and all(calls == "0" for _, _, calls in rows)  # every episode began afresh
-    first, after = rows[:3], rows[3:]
-    assert len({pid for pid, _, _ in first}) == 1 and {n for _, n, _ in first} == {"1"}  # one worker, built once
-    assert {pid for pid, _, _ in after}.isdisjoint({pid for pid, _, _ in first})  # the crash took that worker
+    assert len(rows) == 6 and all(calls == "0" for *_, calls in rows)  # every episode began afresh
+    assert all(made == "1" for _, _, made, _ in rows)  # each worker constructed each reference once
+    runs = Counter((pid, cls) for pid, cls, _, _ in rows)
+    assert max(runs.values()) >= 2  # ... and ran several of its episodes
+
+
+def test_episodes_go_longest_first_once_each_reference_has_shown_what_its_episodes_take(tmp_path) -> None:
+    """The scheduler's order (one worker here): each reference's first episode in the plan's order, then the
+    references whose episodes took longest, so that the run ends on its shortest episodes."""
+    from workbench.compare import CompareConfig
+    from workbench.compare.results import ReferenceInfo
+    from workbench.compare.scheduler import Scheduler, _Worker
+
+    took = {"a": 1.0, "b": 3.0, "c": 2.0}
+    config = CompareConfig(references=tuple(took), q2_0=(0.1, 0.0), render=False, progress=False, analysis=False)
+    sched = Scheduler(config, tmp_path, [ReferenceInfo(name=n, spec=n) for n in took])
+    sched.plan()
+    sched.workers.append(_Worker(process=None, conn=None, specs=set()))
+    order = []
+    while sched.pending:
+        task, worker = sched._next_episode()
+        assert worker is sched.workers[0]  # the idle worker, no new one
+        sched.pending.remove(task)
+        sched.running.append(task)
+        spec = task.episode.reference.spec
+        order.append(f"{spec}{task.episode.scenario_index}")
+        sched.running.remove(task)
+        sched.costs.setdefault(spec, []).append(took[spec])
+    assert order == ["a0", "b0", "c0", "b1", "c1", "a1"]
+
+
+def test_the_traces_read_while_the_episodes_run_are_the_files(tmp_path) -> None:
+    """The comparison reads each finished trace while it waits on the others (the report's parts then share
+    it): what it read is what the file holds, column for column."""
+    from workbench.compare import CompareConfig, compare
+
+    seen = {}
+
+    def report(result, path) -> None:
+        for e in result.episodes:
+            seen[e.stem] = e._trace
+            loaded = Trace.load(e.trace_path)
+            if e._trace is not None:
+                assert all(np.array_equal(getattr(e._trace, c), getattr(loaded, c)) for c in COLUMNS)
+        path.write_bytes(b"%PDF")
+
+    config = CompareConfig(references=("hold", "sine"), q2_0=(0.1, 0.0, -0.05), base=Scenario(duration_s=0.3),
+                           jobs=1, render=False, progress=False, analysis=False)
+    compare(config, tmp_path / "out", build_report=report)
+    assert len(seen) == 6 and sum(t is not None for t in seen.values()) >= 4  # all but the last ones

@@ -56,6 +56,10 @@ def add_optimality_gaps(episodes: Sequence[EpisodeOutcome]) -> None:
         e.metrics = e.metrics.with_comparison(optimality_gap=gap)
 
 
+def _import_report() -> None:
+    import workbench.report.build  # noqa: F401  (matplotlib: ~0.4 s)
+
+
 def run(config: CompareConfig, staging: Path) -> CompareResult:
     """Run every episode (and the analysis and frames) with outputs under ``staging``."""
     t0 = time.perf_counter()
@@ -67,7 +71,8 @@ def run(config: CompareConfig, staging: Path) -> CompareResult:
         refs = resolve_references(config.references)
         if any(r.error is None for r in refs):
             warm_up(config.base)  # compile here, once: the forked episodes inherit it and time none of it
-        scheduler = Scheduler(config, staging, refs, renders)
+        # while the episodes run: their traces read (the report reads them all), the report's modules imported
+        scheduler = Scheduler(config, staging, refs, renders, load_traces=True, idle=[_import_report])
         scheduler.run()
     finally:
         renders.kill()

@@ -30,7 +30,7 @@ import re
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import wait as mp_wait
 from pathlib import Path
@@ -106,11 +106,16 @@ class Scheduler:
     """Keeps up to ``jobs`` child processes busy with the episodes and the analysis; the frames beside them.
 
     ``renders``: the comparison's render children, started before the references were resolved
-    (:meth:`render_pool`); by default started here.
+    (:meth:`render_pool`); by default started here.  ``load_traces``: read each finished episode's
+    trace into its :class:`EpisodeOutcome` while the children run (this process waits on them
+    meanwhile), so that the report's forked parts share it instead of each reading it again.
+    ``idle``: more to do in this process while it waits (say, importing what comes after), one
+    at a time.
     """
 
     def __init__(self, config: CompareConfig, staging: Path, refs: list[ReferenceInfo],
-                 renders: RenderPool | None = None) -> None:
+                 renders: RenderPool | None = None, load_traces: bool = False,
+                 idle: Sequence[Callable[[], Any]] = ()) -> None:
         self.config = config
         self.staging = staging
         self.work = staging / WORK_DIR
@@ -126,6 +131,9 @@ class Scheduler:
         self.running: list[_Task] = []
         self.workers: list[_Worker] = []
         self.costs: dict[str, list[float]] = {}  # each reference's finished episodes' wall times [s]
+        self.load_traces = load_traces
+        self._to_load: list[EpisodeOutcome] = []
+        self._idle = list(idle)
         self.analysis: dict[str, Any] | None = None
         self.renders = renders if renders is not None else self.render_pool(config, staging)
         self.render = self.renders.summary
@@ -284,6 +292,8 @@ class Scheduler:
             e.metrics = EpisodeMetrics.from_dict(res["metrics"])
             e.trace_path = self.staging / "traces" / f"{e.stem}.npz"
             self.renders.submit(e)
+            if self.load_traces:
+                self._to_load.append(e)
         else:
             e.metrics = EpisodeMetrics.failed(e.reference.name, e.scenario, res.get("status", "failed"),
                                               res.get("reason", ""), PAPER_AMPLITUDE)
@@ -369,7 +379,7 @@ class Scheduler:
                     else:
                         handles.append(t.handle.sentinel)
                 if handles:
-                    mp_wait(handles, timeout=wait_s)
+                    mp_wait(handles, timeout=0.0 if self._to_load or self._idle else wait_s)
                 else:
                     time.sleep(min(wait_s, 0.05))
                 self._stop_overdue()
@@ -381,6 +391,7 @@ class Scheduler:
                 renders.poll()
                 self._retire_idle()
                 self._update_bar()
+                self._idle_step()
         finally:
             self._kill_all(self.running)
             self._stop_workers()
@@ -389,6 +400,18 @@ class Scheduler:
         self.render.wall_s = renders.wall_s
         if self.render.backend:
             self.render.backend_description = describe_backend(self.render.backend)
+
+    def _idle_step(self) -> None:
+        """One thing while the children run: read a finished episode's trace (~25 ms), else one ``idle``
+        job (one at a time, so that a child that finishes meanwhile does not wait long)."""
+        if self._to_load:
+            e = self._to_load.pop(0)
+            try:
+                e.trace()
+            except Exception:  # the report reads it again and says what is wrong with it
+                e._trace = None
+        elif self._idle and any(t.kind == "episode" for t in self.running):
+            self._idle.pop(0)()
 
     def _stop_overdue(self) -> None:
         """Kill every child past its time limit (an episode's worker); it is then finished as ``timeout``."""
