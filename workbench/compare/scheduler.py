@@ -26,9 +26,11 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import queue
 import re
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -102,6 +104,43 @@ class _Task:
     killed: bool = False  # by us (its time limit)
 
 
+class _Background:
+    """Jobs run one after the other by a thread of this process while it waits on its children.
+
+    Stopped (:meth:`stop`: its jobs run to the end, the thread joined) before this process forks,
+    and started again by the next :meth:`put`.  A job that raises is dropped (the report reads a
+    trace again where one could not be read here).
+    """
+
+    _STOP = object()
+
+    def __init__(self) -> None:
+        self.jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.thread: threading.Thread | None = None
+
+    def put(self, job: Callable[[], Any]) -> None:
+        if self.thread is None:
+            self.thread = threading.Thread(target=self._run, name="compare-background", daemon=True)
+            self.thread.start()
+        self.jobs.put(job)
+
+    def _run(self) -> None:
+        while (job := self.jobs.get()) is not self._STOP:
+            try:
+                job()
+            except Exception:  # dropped: see the class docstring
+                pass
+
+    def stop(self, wait: bool = True) -> None:
+        """The queued jobs done and the thread ended (``wait=False``: told to end, not waited for)."""
+        if self.thread is None:
+            return
+        self.jobs.put(self._STOP)
+        if wait:
+            self.thread.join()
+        self.thread = None
+
+
 class Scheduler:
     """Keeps up to ``jobs`` child processes busy with the episodes and the analysis; the frames beside them.
 
@@ -109,8 +148,9 @@ class Scheduler:
     (:meth:`render_pool`); by default started here.  ``load_traces``: read each finished episode's
     trace into its :class:`EpisodeOutcome` while the children run (this process waits on them
     meanwhile), so that the report's forked parts share it instead of each reading it again.
-    ``idle``: more to do in this process while it waits (say, importing what comes after), one
-    at a time.
+    ``idle``: more to do in this process while it waits (say, importing what comes after).  Both
+    run in one background thread (:class:`_Background`), so that a child that finishes meanwhile
+    gets its next episode at once; it is stopped before any fork and when the run ends.
     """
 
     def __init__(self, config: CompareConfig, staging: Path, refs: list[ReferenceInfo],
@@ -132,8 +172,8 @@ class Scheduler:
         self.workers: list[_Worker] = []
         self.costs: dict[str, list[float]] = {}  # each reference's finished episodes' wall times [s]
         self.load_traces = load_traces
-        self._to_load: list[EpisodeOutcome] = []
         self._idle = list(idle)
+        self.background = _Background()
         self.analysis: dict[str, Any] | None = None
         self.renders = renders if renders is not None else self.render_pool(config, staging)
         self.render = self.renders.summary
@@ -182,6 +222,7 @@ class Scheduler:
 
     # ---- the pool
     def _spawn_worker(self) -> _Worker:
+        self.background.stop()  # no fork while another thread runs (it may hold a lock the child would copy)
         ours, theirs = self.ctx.Pipe()
         p = self.ctx.Process(target=worker_main, name=f"compare-worker-{len(self.workers)}", daemon=True,
                              args=(theirs, self.progress))
@@ -252,6 +293,7 @@ class Scheduler:
                 self._retire(w)
 
     def _start_analysis(self) -> Any:
+        self.background.stop()  # (no fork beside another thread; see _spawn_worker)
         p = self.ctx.Process(target=analysis_child, name="analysis", daemon=True,
                              args=(self.config.base.to_dict(), str(self.work / "analysis.json")))
         p.start()
@@ -293,7 +335,7 @@ class Scheduler:
             e.trace_path = self.staging / "traces" / f"{e.stem}.npz"
             self.renders.submit(e)
             if self.load_traces:
-                self._to_load.append(e)
+                self.background.put(e.trace)
         else:
             e.metrics = EpisodeMetrics.failed(e.reference.name, e.scenario, res.get("status", "failed"),
                                               res.get("reason", ""), PAPER_AMPLITUDE)
@@ -364,6 +406,10 @@ class Scheduler:
                         task.handle = task.start()
                     task.started = time.monotonic()
                     self.running.append(task)
+                if self._idle and any(t.kind == "episode" for t in self.running):  # the workers forked
+                    for job in self._idle:
+                        self.background.put(job)
+                    self._idle.clear()
                 if not any(t.kind == "episode" for t in self.pending + self.running):
                     renders.close()  # no episode is left to give it a job
                 if not self.pending:  # the free slots can take render children for a long queue
@@ -379,7 +425,7 @@ class Scheduler:
                     else:
                         handles.append(t.handle.sentinel)
                 if handles:
-                    mp_wait(handles, timeout=0.0 if self._to_load or self._idle else wait_s)
+                    mp_wait(handles, timeout=wait_s)
                 else:
                     time.sleep(min(wait_s, 0.05))
                 self._stop_overdue()
@@ -391,27 +437,18 @@ class Scheduler:
                 renders.poll()
                 self._retire_idle()
                 self._update_bar()
-                self._idle_step()
+        except BaseException:
+            self.background.stop(wait=False)
+            raise
         finally:
             self._kill_all(self.running)
             self._stop_workers()
             renders.kill()
             self.bar.close()
+        self.background.stop()  # what it was given is done (the report forks next)
         self.render.wall_s = renders.wall_s
         if self.render.backend:
             self.render.backend_description = describe_backend(self.render.backend)
-
-    def _idle_step(self) -> None:
-        """One thing while the children run: read a finished episode's trace (~25 ms), else one ``idle``
-        job (one at a time, so that a child that finishes meanwhile does not wait long)."""
-        if self._to_load:
-            e = self._to_load.pop(0)
-            try:
-                e.trace()
-            except Exception:  # the report reads it again and says what is wrong with it
-                e._trace = None
-        elif self._idle and any(t.kind == "episode" for t in self.running):
-            self._idle.pop(0)()
 
     def _stop_overdue(self) -> None:
         """Kill every child past its time limit (an episode's worker); it is then finished as ``timeout``."""

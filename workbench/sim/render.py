@@ -307,25 +307,28 @@ def child_main(argv: list[str]) -> int:
         return 2
     serving = argv == [SERVE]
     jobs = {} if serving else {a: RenderJob.read(Path(a)) for a in argv}
+    scenes = _Scenes()
     try:
         import mujoco
 
-        probe = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
-        mujoco.Renderer(probe, 8, 8).close()
+        if serving:  # the probe is the default scene and its first frame (shaders, buffers), made before any job
+            default = RenderJob(trace="")
+            scene = scenes.get(default.model, default.width, default.height, default.camera)
+            scene.frame(scene.model.qpos0)
+        else:
+            probe = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+            mujoco.Renderer(probe, 8, 8).close()
     except Exception as exc:  # any GL failure: say which and let the caller try another backend
+        scenes.close()
         backend = os.environ.get("MUJOCO_GL", "")
         msg = " ".join(str(exc).split()) or type(exc).__name__
         sys.stderr.write(f"MUJOCO_GL={backend}: {type(exc).__name__}: {msg}\n")
         return EXIT_NO_GL
     from workbench.sim.trace import Trace  # (imports mujoco: after the backend's probe above)
 
-    scenes = _Scenes()
     failed = None
     try:
-        if serving:  # the default scene and its first frame (shaders, buffers) before the first job
-            default = RenderJob(trace="")
-            scene = scenes.get(default.model, default.width, default.height, default.camera)
-            scene.frame(scene.model.qpos0)
+        if serving:
             print(READY, flush=True)
         for path in _job_paths(argv):
             try:
