@@ -11,7 +11,7 @@ of a second, compiling them tens of seconds, so the notice is printed only past
 On a cold cache the compile is split over two processes: this one compiles the controller's
 kernel (:func:`_compile_controller`: one step of the fast controller, ~10 s cold), while a forked
 helper compiles the callees that kernel reaches last
-(:func:`~workbench.control.kernels.hierarchy.late_callees`, ~3 s: the parent's compile then
+(:func:`~workbench.control.kernels.hierarchy.late_callees`, ~3.5 s: the parent's compile then
 loads them from numba's disk cache) and the loop's own kernels -- the compiled shaping, the
 record, the divergence check (~2 s cold) -- by a few steps under the clear controller, which
 does not touch the fast controller's kernel.  Then the warm-up steps run here and load what the
@@ -73,7 +73,7 @@ def _helper(base: Scenario) -> None:
 
     _quiet_child()
     try:
-        for kernel, signature in late_callees():  # from the end: the parent's compile reaches them last
+        for kernel, signature in late_callees():  # in the order the parent's compile reaches them, ahead of it
             kernel.compile(signature)
         _run_steps(base, impl="clear")
     except BaseException:

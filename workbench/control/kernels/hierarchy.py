@@ -407,14 +407,15 @@ def control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.nda
 
 
 def late_callees() -> list[tuple[Any, tuple[Any, ...]]]:
-    """The kernels :func:`control` calls last, last first, each with the argument types it calls it with.
+    """The kernels :func:`control` calls last, in the order it calls them, with the argument types it calls them with.
 
     A cold compile of :func:`control` compiles its callees as its type inference reaches them, one
     after the other; the warm-up's helper process compiles these meanwhile
-    (``workbench.compare.warmup``), from the end, so that ``control`` finds them in numba's disk
-    cache when it gets there (about 3 s of its ~10 s cold compile here; the callees before these
-    are reached by ``control`` before the helper could finish them).  The types are those of
-    the call sites above: C-contiguous arrays and the compile-time sizes ``nv = NV`` (a literal:
+    (``workbench.compare.warmup``), so that ``control`` finds them in numba's disk cache when it
+    gets there (~3.5 s of its ~10 s cold compile here).  In ``control``'s order, each is done
+    before ``control`` needs it; one more from the front (``task1_jacobians``) and the helper fell
+    behind on the last.  The types are those of the call sites above: C-contiguous arrays and the
+    compile-time sizes ``nv = NV``, ``M1``, ``M2`` (literals:
     :func:`~workbench.control.kernels.newton_euler.topology`).  A type that did not match would be
     compiled once more by ``control`` itself, never a wrong result; a test checks that none is.
     """
@@ -422,12 +423,15 @@ def late_callees() -> list[tuple[Any, tuple[Any, ...]]]:
 
     nv = types.literal(NV)
     v, m, t3, ti = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1], types.int64[::1]
+    lit = types.literal
     return [
-        (_task_coriolis, (m, nv, m, m, v, v, v, v)),
-        (velocity_products, (ti, m, m, m, m, v, v, v, t3, m, v, v, v)),
-        (sigma_max, (m, nv, m, m, v, v)),
+        (solve_rows, (m, nv, m, lit(M1), lit(M2), m, lit(True))),
+        (gram_inverse, (m, lit(M1), lit(M2), nv, m, m, m)),
+        (back_rows, (m, nv, m, lit(M1), lit(M2))),
         (lu_inverse, (m, nv, m, m)),
-        (back_rows, (m, nv, m, types.literal(M1), types.literal(M2))),  # the second of its two call sites
+        (sigma_max, (m, nv, m, m, v, v)),
+        (velocity_products, (ti, m, m, m, m, v, v, v, t3, m, v, v, v)),
+        (_task_coriolis, (m, nv, m, m, v, v, v, v)),
     ]
 
 
