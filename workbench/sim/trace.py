@@ -22,7 +22,6 @@ Two ``.npz`` layouts, both read by :meth:`Trace.load`:
 from __future__ import annotations
 
 import io
-import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import numpy as np
 
 from workbench.errors import WorkbenchError
 from workbench.io import atomic_write_bytes
+from workbench.npz import deflated_zip, npy_bytes
 from workbench.plant.model import NV
 from workbench.plant.tasks import M1
 
@@ -121,11 +121,10 @@ class Trace:
             for name, a in arrays.items():
                 base = COMPACT_XOR.get(name)
                 members[name] = encode_column(a, _compact_dtype(name), None if base is None else arrays[base])
-            # one member at a time into the zip, as np.savez_compressed does
-            with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=_COMPACT_LEVEL) as zf:
-                for name, a in members.items():
-                    with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
-                        np.lib.format.write_array(fh, np.asanyarray(a), allow_pickle=False)
+            # an .npz as np.savez_compressed writes it, deflated by zlib-ng where installed (workbench.npz)
+            data = deflated_zip(((f"{name}.npy", npy_bytes(a)) for name, a in members.items()), _COMPACT_LEVEL)
+            atomic_write_bytes(Path(path), data)
+            return
         atomic_write_bytes(Path(path), buf.getvalue())
 
     @classmethod
