@@ -119,6 +119,8 @@ class RenderPool:
 
     def start(self) -> None:
         """The first child, before any job (its start-up overlaps the comparison's own)."""
+        if self.config.render and os.name != "posix":  # the children's pipes are waited on with select()
+            self.summary.unavailable = f"offscreen frames need a POSIX system (this is {os.name!r})"
         if self.config.render and not self.children:
             self._spawn()
 
