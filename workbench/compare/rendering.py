@@ -21,7 +21,6 @@ and more after it.  :class:`RenderPool` owns those children for :class:`~.schedu
 from __future__ import annotations
 
 import os
-import select
 import signal
 import time
 from collections.abc import Callable
@@ -58,6 +57,14 @@ class _Child:
     killed: bool = False  # by us (a time limit)
     buf: bytes = b""
     done: list[str] = field(default_factory=list)
+
+    def close_pipes(self) -> None:
+        """Its stdin and stdout closed here (the child has ended)."""
+        for f in (self.proc.stdin, self.proc.stdout):
+            try:
+                f.close()
+            except (BrokenPipeError, OSError):  # stdin's unwritten line: the child is gone
+                pass
 
     def overdue(self, now: float) -> bool:
         if self.job is not None:
@@ -119,7 +126,7 @@ class RenderPool:
 
     def start(self) -> None:
         """The first child, before any job (its start-up overlaps the comparison's own)."""
-        if self.config.render and os.name != "posix":  # the children's pipes are waited on with select()
+        if self.config.render and os.name != "posix":  # the scheduler waits on the pipes' file descriptors
             self.summary.unavailable = f"offscreen frames need a POSIX system (this is {os.name!r})"
         if self.config.render and not self.children:
             self._spawn()
@@ -210,8 +217,8 @@ class RenderPool:
             pass
 
     def _read(self, c: _Child) -> None:
-        fd = c.proc.stdout.fileno()
-        while select.select([fd], [], [], 0)[0]:
+        fd = c.proc.stdout.fileno()  # non-blocking (_spawn): read what is there, no more
+        while True:
             try:
                 chunk = os.read(fd, 65536)
             except (BlockingIOError, InterruptedError):
@@ -242,11 +249,7 @@ class RenderPool:
 
     def _ended(self, c: _Child) -> None:
         code = c.proc.returncode
-        for f in (c.proc.stdin, c.proc.stdout):
-            try:
-                f.close()
-            except (BrokenPipeError, OSError):
-                pass
+        c.close_pipes()
         text = c.err.read_text(errors="replace") if c.err.exists() else ""
         why = rendermod.last_line(text) if text.strip() else ""
         job = c.job
@@ -270,11 +273,7 @@ class RenderPool:
             if c.proc.poll() is None:
                 c.proc.kill()
             c.proc.wait()
-            for f in (c.proc.stdin, c.proc.stdout):
-                try:
-                    f.close()
-                except (BrokenPipeError, OSError):
-                    pass
+            c.close_pipes()
         self.children.clear()
 
     @property

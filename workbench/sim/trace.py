@@ -111,11 +111,8 @@ class Trace:
 
     def save(self, path: str | Path, compact: bool = False) -> None:
         """Write the trace as ``.npz`` atomically: float64 columns, or ``compact`` (see the module docstring)."""
-        buf = io.BytesIO()
         head = {"status": np.array(self.status), "reason": np.array(self.reason), "wall_s": np.array(self.wall_s)}
-        if not compact:
-            np.savez_compressed(buf, **head, **self.arrays)
-        else:
+        if compact:
             arrays = self.arrays
             members = {"format": np.array(COMPACT_FORMAT), **head}
             for name, a in arrays.items():
@@ -123,9 +120,11 @@ class Trace:
                 members[name] = encode_column(a, _compact_dtype(name), None if base is None else arrays[base])
             # an .npz as np.savez_compressed writes it, deflated by zlib-ng where installed (workbench.npz)
             data = deflated_zip(((f"{name}.npy", npy_bytes(a)) for name, a in members.items()), _COMPACT_LEVEL)
-            atomic_write_bytes(Path(path), data)
-            return
-        atomic_write_bytes(Path(path), buf.getvalue())
+        else:
+            buf = io.BytesIO()
+            np.savez_compressed(buf, **head, **self.arrays)
+            data = buf.getvalue()
+        atomic_write_bytes(Path(path), data)
 
     @classmethod
     def load(cls, path: str | Path) -> Trace:
@@ -171,7 +170,7 @@ COMPACT_FORMAT = "workbench-trace-compact-1"
 COMPACT_XOR = {"tau_applied": "tau", "u_p_applied": "u_p"}
 #: columns kept in float64 in the compact layout (``t``: exact times, so instants are found exactly)
 COMPACT_FLOAT64 = ("t",)
-_COMPACT_LEVEL = 6  # zlib's default level (level 1: 9 % larger, in half the ~0.1 s)
+_COMPACT_LEVEL = 6  # deflate's default level (zlib-ng: ~47 ms a 15 s trace here; level 1: 20 % larger)
 _UINT = {4: np.uint32, 8: np.uint64}
 _FLOAT = {4: np.float32, 8: np.float64}
 
