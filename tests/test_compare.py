@@ -124,8 +124,9 @@ def test_outputs_exist_and_metrics_are_complete(small) -> None:
         assert CORE_KEYS <= set(r)
         assert "optimality_gap" in r and r["optimality_gap"] is None  # trajopt did not run
         assert r["status"] == "ok" and r["scenario"]["duration_s"] == 1.5
-    # nothing but the outputs is left in the folder (no staging, no temporary files)
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "metrics.json", "report.pdf", "traces"]
+    # nothing but the outputs and the folder's lock is left in the folder (no staging, no temporary files)
+    assert sorted(p.name for p in out.iterdir()) == [".workbench.lock", "metrics.csv", "metrics.json", "report.pdf",
+                                                     "traces"]
 
 
 def test_traces_are_the_episodes(small) -> None:
@@ -220,7 +221,7 @@ CORE_SCHEMA = {
                "tau_z_peak_Nm": None, "impulse_Ns": None},
     "limits": {"torque_peak_ratio": None, "speed_peak_ratio": None, "saturated_fraction": None,
                "wrench_saturated_fraction": None, "any_saturated_fraction": None},
-    "wall_s": None, "real_time_factor": None,
+    "wall_s": None, "real_time_factor": None, "controller": None,
 }
 #: ... and as a comparison writes them (metrics.json of ``workbench compare``)
 COMPARED_SCHEMA = CORE_SCHEMA | {"time_to_reach": {"amplitude_rad": None, "t_s": None}, "optimality_gap": None,
@@ -235,7 +236,7 @@ CSV_COLUMNS = [
     "thrust.Fx_rms_N", "thrust.Fx_peak_N", "thrust.Fy_rms_N", "thrust.Fy_peak_N", "thrust.tau_z_rms_Nm",
     "thrust.tau_z_peak_Nm", "thrust.impulse_Ns", "limits.torque_peak_ratio", "limits.speed_peak_ratio",
     "limits.saturated_fraction", "limits.wrench_saturated_fraction", "limits.any_saturated_fraction", "wall_s",
-    "real_time_factor", "time_to_reach.amplitude_rad", "time_to_reach.t_s",
+    "real_time_factor", "controller", "time_to_reach.amplitude_rad", "time_to_reach.t_s",
     "optimality_gap", "reference_spec", "trace",
 ]
 
@@ -376,8 +377,10 @@ def test_failing_references_are_marked_and_the_others_complete(tmp_path) -> None
     bad = tmp_path / "bad.py"
     bad.write_text(BAD_REFERENCES)
     out = tmp_path / "out"
+    # references_given=False: as the defaults are (a named reference that does not resolve is refused instead)
     config = CompareConfig(references=("hold", f"{bad}:Boom", f"{bad}:Crash", "no_such_reference"), q2_0=(0.1,),
-                           base=Scenario(duration_s=0.5), jobs=2, render=False, progress=False, analysis=False)
+                           base=Scenario(duration_s=0.5), jobs=2, render=False, progress=False, analysis=False,
+                           references_given=False)
     result = compare(config, out)
     assert not result.ok  # not every episode was ok, but everything was written
     m = {r["reference"]: r for r in json.loads((out / "metrics.json").read_text())}
@@ -471,7 +474,7 @@ def test_a_failing_run_leaves_the_previous_outputs_and_no_partial_file(tmp_path)
         compare(_tiny(), out, tmp_path / "copy.json", build_report=broken)
     assert (out / "report.pdf").read_bytes() == b"previous report"
     assert (out / "metrics.json").read_text() == "[]"
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.pdf"]
+    assert sorted(p.name for p in out.iterdir()) == [".workbench.lock", "metrics.json", "report.pdf"]
     assert not (tmp_path / "copy.json").exists()
 
 

@@ -100,6 +100,8 @@ class Singular(_Ref):
         inner = loop.controller
 
         class Wrapped:
+            kernel_call = None  # no compiled kernel to call directly: the loop calls compute_ctrl below
+
             def __getattr__(self, name):
                 return getattr(inner, name)
 
@@ -190,8 +192,8 @@ def test_every_way_an_episode_ends_is_marked_and_nothing_computed_is_lost(refs, 
 
     names = ("Sleepy", "Raises", "Killed", "Exits", "Blows", "Singular")
     t0 = time.perf_counter()
-    result = compare(config("hold", *(f"{refs}:{n}" for n in names), "no_such_reference", episode_timeout_s=3.0),
-                     tmp_path / "out")
+    result = compare(config("hold", *(f"{refs}:{n}" for n in names), "no_such_reference", episode_timeout_s=3.0,
+                            references_given=False), tmp_path / "out")  # as the defaults: marked, not refused
     wall = time.perf_counter() - t0
     assert wall < 60  # the sleeper was stopped at its limit, not waited for
     m = {r["reference"]: r for r in json.loads((tmp_path / "out" / "metrics.json").read_text())}
@@ -320,7 +322,7 @@ def test_os_errors_while_installing_are_one_line_exit_2_and_leave_the_previous_s
     assert rc == 2 and "No space left on device" in err and str(out) in err
     assert len(calls) >= 4
     assert is_previous_set(out) and sorted(p.name for p in out.iterdir()) == [
-        "metrics.csv", "metrics.json", "report.pdf", "traces", "videos"]
+        ".workbench.lock", "metrics.csv", "metrics.json", "report.pdf", "traces", "videos"]
     assert not (tmp_path / "copy.json").exists()
 
 
@@ -355,8 +357,8 @@ def test_the_output_set_is_replaced_as_one(tmp_path, monkeypatch) -> None:
     compare(config("hold"), out, build_report=stub_report)
     assert seen and all(s != {"old", "new"} for s in seen), seen  # a reader never sees a mix
     # exactly the new set (no videos/ left from the earlier --video run), and the user's file
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "metrics.json", "notes.txt", "report.pdf",
-                                                     "traces"]
+    assert sorted(p.name for p in out.iterdir()) == [".workbench.lock", "metrics.csv", "metrics.json", "notes.txt",
+                                                     "report.pdf", "traces"]
     assert [p.name for p in (out / "traces").iterdir()] == ["hold_q2_+0.100.npz"]
     assert (out / "notes.txt").read_text() == "mine"
 
@@ -413,7 +415,7 @@ def test_an_episode_killed_by_an_interrupt_the_comparison_did_not_get_installs_n
     err = one_line(capsys.readouterr().err)
     assert rc == 130 and "SIGINT" in err and "interrupted" in err
     assert is_previous_set(out) and sorted(p.name for p in out.iterdir()) == [
-        "metrics.csv", "metrics.json", "report.pdf", "traces", "videos"]
+        ".workbench.lock", "metrics.csv", "metrics.json", "report.pdf", "traces", "videos"]
 
 
 # ------------------------------------------------------------------------------ a killed run
@@ -443,7 +445,7 @@ def test_stale_staging_folders_are_removed_by_the_next_run_live_ones_kept(tmp_pa
     (out / ".compare-starting").mkdir()  # no owner yet, just made: a run that is starting
     compare(config("hold"), out, build_report=stub_report)
     hidden = sorted(p.name for p in out.iterdir() if p.name.startswith("."))
-    assert hidden == [".compare-live", ".compare-starting"]
+    assert hidden == [".compare-live", ".compare-starting", ".workbench.lock"]
 
 
 def test_a_killed_run_leaves_nothing_behind_after_the_next(refs, tmp_path) -> None:
@@ -469,7 +471,8 @@ def test_a_killed_run_leaves_nothing_behind_after_the_next(refs, tmp_path) -> No
             time.sleep(0.05)
         assert not _alive(child)  # the episode died with the comparison
         compare(config("hold"), out, build_report=stub_report)
-        assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "metrics.json", "report.pdf", "traces"]
+        assert sorted(p.name for p in out.iterdir()) == [".workbench.lock", "metrics.csv", "metrics.json", "report.pdf",
+                                                         "traces"]
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -17,7 +17,7 @@ from workbench.sim.runner import Episode
 from workbench.sim.trace import COLUMNS, RECORD, RECORD_WIDTH, Trace, TraceError
 
 METRIC_KEYS = {"reference", "scenario", "status", "reason", "peak_q2_rad", "q2_at_end_rad", "energy_gain_J",
-               "task1", "thrust", "limits", "wall_s", "real_time_factor"}
+               "task1", "thrust", "limits", "wall_s", "real_time_factor", "controller"}
 
 
 def test_hold_keeps_task1(episode: Episode) -> None:
@@ -83,7 +83,7 @@ def test_measured_period_of_a_sine() -> None:
     assert measured_period(t, np.sin(2 * math.pi * t / 2.5 + 0.3)) == pytest.approx(2.5, rel=1e-6)
 
 
-def test_non_finite_reference_is_refused(episode: Episode) -> None:
+def test_non_finite_reference_fails_its_episode_at_once(episode: Episode) -> None:
     class Wild:
         def reset(self, scenario):
             pass
@@ -92,8 +92,9 @@ def test_non_finite_reference_is_refused(episode: Episode) -> None:
             return (float("nan"), 0.0)
 
     sc = Scenario(duration_s=0.1)
-    with pytest.raises(ValueError, match="non-finite"):
-        Episode(sc, episode.plant, episode.controller).run(Wild(), "wild")
+    tr = Episode(sc, episode.plant, episode.controller).run(Wild(), "wild")
+    assert tr.status == "failed" and "non-finite" in tr.reason and "t = 0.000 s" in tr.reason
+    assert len(tr.t) == 0  # no step was taken on a NaN command
 
 
 def test_divergence_is_reported(episode: Episode) -> None:

@@ -5,7 +5,11 @@ import hashlib
 import io
 import json
 import os
+import shlex
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -648,3 +652,176 @@ def test_a_run_from_a_trained_policy_selects_only_what_it_trained(tmp_path: Path
     _, erows = _rows(tmp_path / "r" / "eval.csv")
     assert {int(r["timesteps"]) for r in erows} == {15, 30, 45, 60}  # all recorded
     assert meta["policy"]["best"]["timesteps"] > 30  # selected among the trained policies only
+
+
+# ---------------------------------------------------------------------- Reliability III: training loses nothing
+def _children() -> dict[int, list[int]]:
+    """Every process's children, from /proc (Linux)."""
+    kids: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        kids.setdefault(ppid, []).append(int(entry.name))
+    return kids
+
+
+def _descendants(pid: int) -> list[int]:
+    kids, out, todo = _children(), [], [pid]
+    while todo:
+        for child in kids.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+def _train_process(tmp_path: Path, *extra: str, n_envs: int = 2) -> subprocess.Popen[str]:
+    """``workbench train sac`` (a long tiny run) in a process group of its own, as a terminal starts it."""
+    argv = [sys.executable, "-m", "workbench", "train", "sac", "--steps", "200000", *CLI_TINY, "--n-envs", str(n_envs),
+            "--checkpoint-every", "100000", "--buffer-size", "100000", *extra]
+    return subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def _wait_for(proc: subprocess.Popen[str], ready, what: str, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not ready():
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"the training ended (exit {proc.returncode}) before {what}:\n{out}\n{err}")
+        if time.monotonic() - t0 > timeout:
+            os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail(f"no {what} within {timeout:.0f} s")
+        time.sleep(0.2)
+
+
+def _episodes(run: Path) -> int:
+    try:
+        return len(_rows(run / "reward_curve.csv")[1])
+    except OSError:
+        return 0
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the environment processes in /proc")
+@pytest.mark.parametrize(("signum", "code", "workers_first"),
+                         [(signal.SIGINT, 130, True), (signal.SIGTERM, 143, False)],
+                         ids=["SIGINT-workers-first", "SIGTERM-group"])
+def test_signal_to_the_process_group_saves_a_checkpoint_that_resumes(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                                     signum: int, code: int,
+                                                                     workers_first: bool) -> None:
+    """Ctrl-C in a terminal reaches the environment processes too (here first, a second before the rest of
+    the group), SIGTERM to the process group all of them at once: the run still saves a checkpoint (model
+    and replay buffer, both loadable), says in one line how to resume, exits 128 + the signal without a
+    traceback, and ``--resume`` continues from that checkpoint."""
+    from stable_baselines3 import SAC
+
+    out, run = tmp_path / "o", tmp_path / "r"
+    proc = _train_process(tmp_path, "--out", str(out), "--run-dir", str(run))
+    _wait_for(proc, lambda: _episodes(run) >= 3, "three episodes")
+    workers = _descendants(proc.pid)
+    assert len(workers) >= 2  # the two environment processes (and the forkserver they came from)
+    if workers_first:
+        for pid in workers:
+            try:
+                os.kill(pid, signum)
+            except ProcessLookupError:
+                pass
+        time.sleep(1.0)
+    os.killpg(proc.pid, signum)  # the whole group, as a terminal's Ctrl-C or ``kill -TERM -- -PGID``
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == code, stderr
+    assert "Traceback" not in stderr and "Error" not in stderr, stderr
+    state = json.loads((run / "last_state.json").read_text())
+    steps = state["timesteps"]
+    assert steps > 0 and state["episodes"] >= 3
+    model = SAC.load(run / "last.zip", device="cpu")
+    assert model.num_timesteps == steps
+    model.load_replay_buffer(run / "last_replay_buffer.pkl")
+    # every transition of both environments kept (but the step the signal cut short, if it did so before SB3
+    # stored it)
+    assert steps - 2 <= model.replay_buffer.size() * 2 <= steps
+    assert not [p.name for p in run.iterdir() if p.name.endswith(".tmp")]
+    lines = [line for line in stdout.splitlines() if "--resume" in line]
+    assert len(lines) == 1 and str(run) in lines[0] and signal.Signals(signum).name in lines[0], stdout
+    command = shlex.split(lines[0].split("`")[1])
+    assert command[:3] == ["workbench", "train", "sac"]
+    capsys.readouterr()
+    # what that line says to run continues the run (for one more step: the wall-time limit is spent)
+    assert main([*command[1:], "--max-wall", "1", "--no-progress"]) == 0
+    assert f"resuming at step {steps}" in capsys.readouterr().out
+    meta = json.loads((run / "metadata.json").read_text())
+    assert meta["sessions"][-1]["from_step"] == steps and meta["steps"] > steps and len(meta["sessions"]) == 2
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the environment processes in /proc")
+def test_a_dead_environment_process_still_leaves_a_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                              capsys: pytest.CaptureFixture) -> None:
+    """An environment process killed under the run (the OOM killer, say): the run saves its checkpoint, says
+    so in one line with how to resume, and exits 1; the processes left are closed quietly."""
+    import baselines.sac.training as training
+
+    real = training.train
+
+    def killing(*args, **kwargs):
+        def kill(step: int) -> None:
+            if step == 30:
+                os.kill(max(_descendants(os.getpid())), signal.SIGKILL)  # the youngest: an environment process
+
+        return real(*args, on_step=kill, **kwargs)
+
+    monkeypatch.setattr(training, "train", killing)
+    out, run = tmp_path / "o", tmp_path / "r"
+    code = main(["train", "sac", "--steps", "400", *CLI_TINY, "--n-envs", "2", "--out", str(out),
+                 "--run-dir", str(run)])
+    captured = capsys.readouterr()
+    assert code == 1, captured.err
+    assert "Traceback" not in captured.err
+    state = json.loads((run / "last_state.json").read_text())
+    assert 30 <= state["timesteps"] < 400
+    assert json.loads((run / "metadata.json").read_text())["stopped_by"] == "environment process died"
+    lines = [line for line in captured.out.splitlines() if "--resume" in line]
+    assert len(lines) == 1 and "environment process" in lines[0]
+
+
+def test_second_run_on_a_busy_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Two runs on one --out or one --run-dir: the second names the first and exits 2 before any work, also
+    after the first has swapped a policy set into --out; the first finishes unharmed."""
+    out, run = tmp_path / "o", tmp_path / "r"
+    proc = _train_process(tmp_path, "--out", str(out), "--run-dir", str(run), n_envs=1)
+    try:
+        _wait_for(proc, lambda: (out / "policy.zip").is_file(), "policy set in --out")  # after a swap
+        for option, argv in (("--out", ["--out", str(out), "--run-dir", str(tmp_path / "r2")]),
+                             ("--run-dir", ["--out", str(tmp_path / "o2"), "--run-dir", str(run)])):
+            code = main(["train", "sac", "--steps", "30", *CLI_TINY, *argv])
+            err = capsys.readouterr().err.strip()
+            assert code == 2 and len(err.splitlines()) == 1, err
+            assert option in err and f"pid {proc.pid}" in err and "in use" in err, err
+        assert not (tmp_path / "r2" / "last.zip").exists() and not (tmp_path / "o2").exists()
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    SACReference(out / "policy.zip")  # the first run's set is whole
+    # the lock went with its holder: a later run on --out goes ahead, and keeps the better set there
+    _set_recorded_score(out, 10.0)
+    before = _set_bytes(out)
+    assert main(["train", "sac", "--steps", "30", *CLI_TINY, "--out", str(out), "--run-dir", str(tmp_path / "r3")]) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith(f"nothing written to {out}")
+    assert _set_bytes(out) == before
+
+
+def test_install_set_keeps_the_folder_lock(tmp_path: Path) -> None:
+    """The set is swapped in as a whole folder; the lock file inside it stays the one the holder locked."""
+    from baselines.sac import policy_set
+    from workbench.lock import LOCK_FILE, FolderLock
+
+    out = tmp_path / "set"
+    with FolderLock(out, "--out"):
+        inode = (out / LOCK_FILE).stat().st_ino
+        policy_set.install_set(out, {name: b"one" for name in SET_FILES})
+        policy_set.install_set(out, {name: b"two" for name in SET_FILES})
+        assert (out / LOCK_FILE).stat().st_ino == inode
+        assert _set_bytes(out) == {name: b"two" for name in SET_FILES}

@@ -21,6 +21,10 @@ from workbench.errors import ScenarioError
 MODES = ("passive", "paper")
 LIMIT_PROFILES = ("paper", "hardware")
 PUSH_PROFILES = ("pulse", "gust")
+#: the whole-body controller's variants (:mod:`workbench.control.factory`; ``docs/observer.md``):
+#: ``nominal`` the paper's hierarchy, ``observer`` with a disturbance observer, ``estimator`` with a
+#: state estimate between the sensor and the controller, ``robust`` with both
+CONTROLLERS = ("nominal", "observer", "estimator", "robust")
 
 
 @dataclass(frozen=True)
@@ -125,6 +129,7 @@ class Scenario:
     seed: int = 0
     platform_force_N: float = 20.0
     platform_torque_Nm: float = 2.0
+    controller: str = "nominal"
     # perturbations of the simulated plant (PERTURBATION_KEYS): the defaults are the nominal plant
     payload_mass_kg: float = 0.0
     mass_scale: float = 1.0
@@ -157,6 +162,9 @@ class Scenario:
         if self.mode not in MODES:
             raise ScenarioError(f"mode = {self.mode!r}{did_you_mean(self.mode, MODES)}: "
                                 f"allowed values are {', '.join(MODES)}")
+        if self.controller not in CONTROLLERS:
+            raise ScenarioError(f"controller = {self.controller!r}{did_you_mean(self.controller, CONTROLLERS)}: "
+                                f"allowed values are {', '.join(CONTROLLERS)}")
         if self.limits not in LIMIT_PROFILES:
             raise ScenarioError(f"limits = {self.limits!r}{did_you_mean(self.limits, LIMIT_PROFILES)}: "
                                 f"allowed values are {', '.join(LIMIT_PROFILES)}")
@@ -237,12 +245,15 @@ class Scenario:
             raise ScenarioError(f"{where}{exc}") from None
 
     def to_dict(self, full: bool = False) -> dict[str, Any]:
-        """Every key and its value, less the perturbation keys at their nominal defaults (``full``: all).
+        """Every key and its value, less the perturbation keys at their nominal defaults and a ``nominal``
+        controller (``full``: all): a nominal run is recorded as before the keys existed.
 
         ``Scenario.from_dict(s.to_dict()) == s`` either way.
         """
         d = asdict(self)
         if not full:
+            if d["controller"] == "nominal":
+                del d["controller"]
             nominal = _nominal()
             for spec in PERTURBATION_KEYS:
                 if d[spec.key] == nominal[spec.key]:

@@ -73,12 +73,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("train", help="train a learned reference (SAC)",
                        description="Train stable-baselines3's SAC on workbench/SwingUp-v0 with a progress bar, "
-                       "periodic evaluation, checkpoints and resume (Ctrl-C or SIGTERM save a checkpoint; exit 130 or "
-                       "143). Writes the policy set (policy.zip, metadata.json, reward_curve.csv, eval.csv) to --out, "
+                       "periodic evaluation, checkpoints and resume. Ctrl-C or SIGTERM (also to the whole process "
+                       "group) save a checkpoint (model and replay buffer) to --run-dir, print the command that "
+                       "resumes it and exit 130 or 143; an environment process that dies saves it too (exit 1). "
+                       "Writes the policy set (policy.zip, metadata.json, reward_curve.csv, eval.csv) to --out, "
                        "the four files together and only when an evaluation beats the score the set there "
-                       "records; the last line says what was written. The defaults train the shipped sac policy; "
-                       "--preset sac-paper (the paper's setting) and --preset sac-dr (domain randomisation) the "
-                       "other shipped ones; options given beside a preset or --config override its values.")
+                       "records: a set already in --out is never replaced by a worse policy, --overwrite or not "
+                       "(--overwrite only lets a run replace a set it cannot rank against). The last line says what "
+                       "was written. --out and --run-dir are locked while a run uses them: a second run on either is "
+                       "refused (exit 2) naming the first. Bad input (a truncated --init-policy or checkpoint, a "
+                       "--config value of the wrong type) is refused before training, exit 2. The defaults train "
+                       "the shipped sac policy; --preset sac-paper (the paper's setting) and --preset sac-dr (domain "
+                       "randomisation) the other shipped ones; options given beside a preset or --config override "
+                       "its values.")
     p.add_argument("algorithm", choices=ALGORITHMS, help="the algorithm (sac)")
     p.add_argument("--preset", choices=tuple(PRESETS), default=None,
                    help="start from a shipped policy's configuration (default sac: the defaults shown here)")
@@ -142,7 +149,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rand-delay", type=finite_float(0.0, 200.0, "ms"), default=None, metavar="MS",
                    help="domain randomisation: actuation delay drawn per episode from [0, MS] ms")
     p.add_argument("--init-policy", default=None, metavar="POLICY.zip",
-                   help="start from this policy's weights (relative paths: the project's)")
+                   help="start from this policy's weights (relative paths: the project's); a missing, truncated or "
+                   "foreign archive is refused before training")
     p.add_argument("--seed", type=int_range(0, 2**31 - 1, ""), default=None, help=f"(default {D.seed})")
     p.add_argument("--threads", type=int_range(1, 256, ""), default=None,
                    help=f"torch threads of the gradient steps (default {D.threads})")
@@ -151,24 +159,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    f"(default {D.n_envs})")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="the policy set: policy.zip, metadata.json, reward_curve.csv, eval.csv, replaced together "
-                   "and only by a better evaluation (default runs/sac/policy)")
+                   "and only by a better evaluation than the one the set there records (default runs/sac/policy; "
+                   "locked while the run lasts)")
     p.add_argument("--replace-shipped", action="store_true",
                    help="allow --out to be a shipped policy set (models/sac, models/sac-paper, models/sac-dr; still "
                    "only replaced by a better policy)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace a set in --out whose score cannot be compared with this run's evaluation "
-                   "(other evaluation angles, scenario or plant) at the first evaluation")
+                   "(other evaluation angles, scenario or plant; no recorded score) at the first evaluation; a set "
+                   "that can be compared is still replaced only by a better policy")
     p.add_argument("--run-dir", type=Path, default=None, metavar="DIR",
-                   help="checkpoints, replay buffer and the run's progress (default runs/sac)")
+                   help="checkpoints, replay buffer and the run's progress (default runs/sac; locked while the run "
+                   "lasts)")
     p.add_argument("--resume", action="store_true",
                    help="continue from --run-dir's last checkpoint with its settings (--steps may raise the total, "
-                   "not lower it; --max-wall replaces the wall-time limit)")
+                   "not lower it; --max-wall replaces the wall-time limit; other settings are refused); a missing, "
+                   "truncated or mismatched last.zip or last_replay_buffer.pkl is refused before training")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def config_from_args(args: argparse.Namespace) -> dict:
-    """The run's configuration as SACConfig fields: the preset's (or --config's), then the options given."""
+    """The run's configuration as SACConfig fields: the preset's (or --config's), then the options given.
+
+    A ``--config`` file that is not a metadata, or whose configuration holds an unknown key or a bad
+    value, is refused in one line naming the file, the key and what is allowed.
+    """
     from baselines.sac.config import PRESETS, SACConfig
     from baselines.sac.policy_set import read_metadata
     from workbench.errors import UsageError
@@ -176,19 +192,55 @@ def config_from_args(args: argparse.Namespace) -> dict:
     if args.preset is not None and args.config is not None:
         raise UsageError("--preset and --config both given: choose one starting configuration")
     if args.config is not None:
-        meta = read_metadata(args.config)
+        where = f"--config {str(args.config)!r}"
+        try:
+            meta = read_metadata(args.config)
+        except UsageError as exc:
+            raise UsageError(f"--config {exc}; expected a policy set's metadata.json") from None
         if not isinstance(meta.get("config"), dict):
-            raise UsageError(f"--config {str(args.config)!r}: its metadata records no 'config' object")
-        base = SACConfig.from_dict(meta["config"]).to_dict()
+            raise UsageError(f"{where}: its metadata records no 'config' object")
+        try:
+            base = SACConfig.from_dict(meta["config"]).to_dict()
+        except UsageError as exc:
+            raise UsageError(f"{where}: {exc}") from None
     else:
         base = SACConfig(**PRESETS[args.preset or "sac"]).to_dict()
     given = {field: getattr(args, dest) for dest, field in OPTION_FIELDS.items() if getattr(args, dest) is not None}
     return {**base, **given}
 
 
+#: what ``--resume`` takes beside the checkpoint's own settings (any other setting given is refused, not dropped)
+RESUME_OPTIONS = ("steps", "max_wall")
+
+
+def _refuse_resume_changes(args: argparse.Namespace) -> None:
+    """With ``--resume``, refuse the options it would otherwise ignore (the checkpoint's settings stand)."""
+    from workbench.errors import UsageError
+
+    given = [f"--{dest.replace('_', '-')}" for dest in OPTION_FIELDS
+             if dest not in RESUME_OPTIONS and getattr(args, dest) is not None]
+    given += [opt for opt, value in (("--preset", args.preset), ("--config", args.config)) if value is not None]
+    if given:
+        raise UsageError(f"--resume continues with the checkpoint's settings: {', '.join(given)} cannot change them "
+                         "(only --steps, to raise the total, and --max-wall); start a new run with another "
+                         "--run-dir instead")
+
+
+def resume_command(args: argparse.Namespace, out: Path, run_dir: Path) -> str:
+    """The command that continues this run from its checkpoint (shell-quoted)."""
+    import shlex
+
+    words = ["workbench", "train", "sac", "--resume", "--run-dir", str(run_dir), "--out", str(out)]
+    words += [flag for flag, on in (("--replace-shipped", args.replace_shipped), ("--overwrite", args.overwrite)) if on]
+    return shlex.join(words)
+
+
 def run(args: argparse.Namespace) -> int:
+    """``workbench train sac``: 0, 128 + the signal that interrupted it (130, 143), 1 if an environment
+    process died; bad input is refused (UsageError, exit 2) before any training."""
     import math
     import signal
+    import sys
 
     from baselines.sac.config import SACConfig
     from baselines.sac.training import DEFAULT_OUT, DEFAULT_RUN_DIR, SET_FILES, checkpoint_total, train
@@ -196,6 +248,8 @@ def run(args: argparse.Namespace) -> int:
 
     out = args.out or DEFAULT_OUT
     run_dir = args.run_dir or DEFAULT_RUN_DIR
+    if args.resume:
+        _refuse_resume_changes(args)
     fields = config_from_args(args)
     if args.resume and args.steps is None:  # with --resume and no --steps: the checkpoint's own total
         fields["total_timesteps"] = checkpoint_total(run_dir) or 1  # (a missing checkpoint is refused by train)
@@ -208,13 +262,21 @@ def run(args: argparse.Namespace) -> int:
                        overwrite=args.overwrite, replace_shipped=args.replace_shipped)
     except FileNotFoundError as exc:
         raise UsageError(str(exc)) from None
+    except KeyboardInterrupt as exc:  # before training began (once it has, train saves and returns)
+        signum = int(getattr(exc, "signum", signal.SIGINT))
+        kept = f"; the checkpoint in {run_dir} is as it was" if args.resume else ""
+        print(f"workbench train: interrupted by {signal.Signals(signum).name} before training began: nothing "
+              f"written to {out}{kept}", file=sys.stderr)
+        return 128 + signum
     best = (f"best evaluation score {result.best_score:.3f} (worst peak |q2| [rad], minus 1 if task 1 missed its "
             "goals)" if result.best_score > -math.inf else "no evaluation yet")
     print(f"SAC ({result.metadata['reward']} reward): {result.timesteps} steps, {result.episodes} episodes, "
           f"{result.wall_s:.0f} s wall; {best}")
-    if result.interrupted:
-        name = signal.Signals(result.signal or signal.SIGINT).name
-        print(f"  interrupted by {name}: resume with `workbench train sac --resume --run-dir {run_dir} --out {out}`")
+    if result.interrupted or result.failure is not None:
+        why = (f"interrupted by {signal.Signals(result.signal or signal.SIGINT).name}" if result.interrupted
+               else f"stopped: {result.failure}")
+        print(f"{why} at step {result.timesteps}: the checkpoint (last.zip, last_replay_buffer.pkl, "
+              f"last_state.json) is in {run_dir}; resume with `{resume_command(args, out, run_dir)}`", flush=True)
     # the last line: exactly what this command wrote
     w = result.written
     if w is not None:

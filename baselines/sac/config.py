@@ -11,12 +11,13 @@ reproduced by ``workbench train sac --preset NAME`` (or ``--config its/metadata.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 from workbench.errors import UsageError
 from workbench.paper import INITIAL_ANGLES
-from workbench.scenario import Scenario
+from workbench.scenario import Scenario, did_you_mean
 from workbench.sim.env_config import (
     DEFAULT_AGENT_RATE_HZ,
     DEFAULT_ENERGY_WEIGHT,
@@ -27,6 +28,60 @@ from workbench.sim.env_config import (
 
 if TYPE_CHECKING:
     from workbench.sim.env import SwingUpEnv
+
+
+#: integer settings: allowed range (the CLI's options are narrower where a larger value is no use from a
+#: terminal; a configuration from Python may say "never" with a huge interval, as the labs do)
+_BIG = 10**15
+_INTEGERS: dict[str, tuple[int, int]] = {
+    "total_timesteps": (1, _BIG), "batch_size": (1, 2**20), "buffer_size": (1, _BIG), "learning_starts": (0, _BIG),
+    "train_freq": (1, _BIG), "gradient_steps": (1, _BIG), "eval_every": (1, _BIG), "checkpoint_every": (1, _BIG),
+    "curve_window": (1, _BIG), "seed": (0, 2**32 - 1), "threads": (1, 1024), "n_envs": (1, 1024),
+}
+#: real settings: (lo, hi, lo excluded, hi excluded); the scenario's and the randomisation's own ranges are
+#: checked by Scenario and Randomisation
+_NUMBERS: dict[str, tuple[float, float, bool, bool]] = {
+    "energy_weight": (0.0, 1000.0, False, False), "task1_weight": (0.0, 1000.0, False, False),
+    "agent_rate_hz": (0.5, 1000.0, False, False), "gamma": (0.0, 1.0, True, True),
+    "learning_rate": (0.0, 1.0, True, False), "tau": (0.0, 1.0, True, False),
+    "q2_0": (-1.5, 1.5, False, False), "duration_s": (0.0, 600.0, True, False),
+    "randomise_mass": (0.0, 0.5, False, True), "randomise_cable": (0.0, 0.5, False, True),
+    "noise_q": (0.0, 1.0, False, False), "noise_qdot": (0.0, 1.0, False, False),
+    "randomise_delay_ms": (0.0, 200.0, False, False), "max_wall_s": (0.0, 1e9, True, False),
+}
+
+
+def _is_number(value: Any) -> bool:
+    """A finite int or float (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _int_list(name: str, value: Any, lo: int, hi: int, most: int) -> list[int]:
+    ok = (isinstance(value, list) and 1 <= len(value) <= most
+          and all(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi for v in value))
+    if not ok:
+        raise UsageError(f"{name} = {value!r}: expected a list of 1 to {most} integers in [{lo}, {hi}]")
+    return [int(v) for v in value]
+
+
+def _angle_list(name: str, value: Any) -> list[float]:
+    if not (isinstance(value, list) and value and all(_is_number(v) and -1.5 <= v <= 1.5 for v in value)):
+        raise UsageError(f"{name} = {value!r}: expected a list of angles in [-1.5, 1.5] rad")
+    return [float(v) for v in value]
+
+
+def _ent_coef_ok(value: Any) -> bool:
+    """SB3's ``ent_coef``: ``"auto"``, ``"auto_X"`` or a fixed coefficient, X > 0."""
+    if _is_number(value):
+        return value > 0
+    if not isinstance(value, str):
+        return False
+    text = value[len("auto_"):] if value.startswith("auto_") else ("1" if value == "auto" else value)
+    try:
+        number = float(text)
+    except ValueError:
+        return False
+    return math.isfinite(number) and number > 0
 
 
 @dataclass
@@ -71,20 +126,42 @@ class SACConfig:
     init_policy: str | None = None
 
     def __post_init__(self) -> None:
-        if self.reward not in REWARDS:
-            raise UsageError(f"reward {self.reward!r}: allowed values are {', '.join(REWARDS)}")
-        for name in ("total_timesteps", "batch_size", "buffer_size", "train_freq", "gradient_steps",
-                     "eval_every", "checkpoint_every", "curve_window", "threads", "n_envs"):
+        """Refuse (one line, :class:`UsageError`) a value of the wrong type or outside its range.
+
+        A configuration also comes from files (``--config``'s metadata, a checkpoint's state), so each
+        value is checked here, not only by the CLI's option parsers: the message names the setting, the
+        value and what is allowed.
+        """
+        if not isinstance(self.reward, str) or self.reward not in REWARDS:
+            raise UsageError(f"reward = {self.reward!r}: allowed values are {', '.join(REWARDS)}")
+        for name, (lo, hi) in _INTEGERS.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise UsageError(f"{name} = {value!r}: expected a positive integer")
-        if not self.net_arch or any(int(n) < 1 for n in self.net_arch):
-            raise UsageError(f"net_arch = {self.net_arch!r}: expected positive layer widths")
-        if self.max_wall_s is not None and not self.max_wall_s > 0.0:
-            raise UsageError(f"max_wall_s = {self.max_wall_s!r}: must be > 0 s")
-        if not 0.0 < self.gamma < 1.0:
-            raise UsageError(f"gamma = {self.gamma!r}: allowed range is (0, 1)")
-        self.net_arch = [int(n) for n in self.net_arch]
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise UsageError(f"{name} = {value!r}: expected an integer >= {lo}" if hi >= _BIG else
+                                 f"{name} = {value!r}: expected an integer in [{lo}, {hi}]")
+        for name, (lo, hi, lo_open, hi_open) in _NUMBERS.items():
+            value = getattr(self, name)
+            if name == "max_wall_s" and value is None:
+                continue
+            if (not _is_number(value) or (lo_open and not value > lo) or (not lo_open and not value >= lo)
+                    or (hi_open and not value < hi) or (not hi_open and not value <= hi)):
+                what = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+                raise UsageError(f"{name} = {value!r}: expected a number in {what}"
+                                 f"{' (or null: no limit)' if name == 'max_wall_s' else ''}")
+            setattr(self, name, float(value))
+        self.net_arch = _int_list("net_arch", self.net_arch, 1, 4096, 8)
+        self.eval_q2_0 = _angle_list("eval_q2_0", self.eval_q2_0)
+        if self.q2_0_range is not None:
+            rng = _angle_list("q2_0_range", self.q2_0_range)
+            if len(rng) != 2 or rng[0] > rng[1]:
+                raise UsageError(f"q2_0_range = {self.q2_0_range!r}: expected [LO, HI] with LO <= HI "
+                                 "(or null: q2_0)")
+            self.q2_0_range = rng
+        if not _ent_coef_ok(self.ent_coef):
+            raise UsageError(f"ent_coef = {self.ent_coef!r}: expected 'auto', 'auto_X' (X > 0: its initial "
+                             "value) or a number > 0")
+        if self.init_policy is not None and not (isinstance(self.init_policy, str) and self.init_policy.strip()):
+            raise UsageError(f"init_policy = {self.init_policy!r}: expected the path of a policy.zip (or null)")
         self.scenario()  # validates q2_0, duration, mode
         self.randomisation()
 
@@ -113,8 +190,8 @@ class SACConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise UsageError(f"training configuration key {unknown[0]!r}: not a setting of this version "
-                             f"(allowed: {', '.join(sorted(known))})")
+            raise UsageError(f"training configuration key {unknown[0]!r}{did_you_mean(unknown[0], sorted(known))}: "
+                             f"not a setting of this version (allowed: {', '.join(sorted(known))})")
         return cls(**data)
 
     @classmethod

@@ -34,6 +34,7 @@ from typing import Any
 from baselines._archive import zip_defect
 from baselines.sac.actor import Actor, SB3Actor, numpy_actor
 from workbench.errors import ReferenceProtocolError, UsageError
+from workbench.lock import LOCK_FILE
 
 #: the files of a set, in the order they are listed
 SET_FILES = ("policy.zip", "metadata.json", "reward_curve.csv", "eval.csv")
@@ -252,10 +253,42 @@ def _exchange(a: Path, b: Path) -> None:
     os.rename(backup, a)
 
 
+def _link(src: Path, dst: Path) -> bool:
+    """Hard-link ``src`` as ``dst`` (``False`` where the file system cannot: the caller copies)."""
+    try:
+        os.link(src, dst, follow_symlinks=False)
+    except OSError:
+        return False
+    return True
+
+
+def _locked(path: Path) -> bool:
+    """Whether another open file description holds a ``flock`` on ``path`` (:mod:`workbench.lock`'s lock)."""
+    try:
+        import fcntl
+    except ImportError:
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # (drops the probe's own lock)
+    return False
+
+
 def recover(out_dir: Path) -> bool:
-    """Put back the previous set if a crash fell between the two renames of the fallback swap."""
+    """Put back the previous set if a crash fell between the two renames of the fallback swap.
+
+    Not while the run that is swapping holds the lock of the folder (its lock file travels with the
+    previous set, see :func:`install_set`): that swap is in progress, not cut short.
+    """
     backup = out_dir.with_name(f".{out_dir.name}.previous")
-    if not out_dir.exists() and backup.is_dir():
+    if not out_dir.exists() and backup.is_dir() and not _locked(backup / LOCK_FILE):
         os.rename(backup, out_dir)
         return True
     return False
@@ -278,7 +311,10 @@ def install_set(out_dir: str | os.PathLike, files: Mapping[str, bytes]) -> Path:
     """Replace the set in ``out_dir`` by ``files`` (name -> bytes), all together and atomically.
 
     Anything else the folder holds (a README, say) is carried over; ``out_dir`` is created if
-    missing.  A failure or an interruption before the swap leaves the old set untouched.
+    missing.  A failure or an interruption before the swap leaves the old set untouched.  The
+    folder's lock file (:data:`workbench.lock.LOCK_FILE`) is carried over as a hard link, not a
+    copy: the run holding the lock of ``out_dir`` (:class:`workbench.lock.FolderLock`) then holds
+    it on the new folder as well, so the swap does not let a second run in.
     """
     out = Path(out_dir)
     real = out.resolve() if out.is_symlink() else out  # swap the folder a link points to, keep the link
@@ -300,6 +336,8 @@ def install_set(out_dir: str | os.PathLike, files: Mapping[str, bytes]) -> Path:
             for entry in real.iterdir():
                 if entry.name in files:
                     continue
+                if entry.name == LOCK_FILE and _link(entry, staging / entry.name):
+                    continue  # the same file: whoever holds the folder's lock holds it in the new set too
                 if entry.is_dir() and not entry.is_symlink():
                     shutil.copytree(entry, staging / entry.name, symlinks=True)
                 else:

@@ -15,8 +15,13 @@
   plant; a set that cannot be ranked is refused unless ``overwrite``).  An interrupted run
   that has not beaten it writes nothing there.
 * The run folder (default ``runs/sac``) holds the checkpoint (``last.zip``,
-  ``last_replay_buffer.pkl``, ``last_state.json``) and the whole run's progress:
+  ``last_replay_buffer.pkl``, ``last_state.json``, renamed into place together; the state records
+  the other two's size and SHA-256, checked on resume) and the whole run's progress:
   ``reward_curve.csv`` and ``eval.csv`` as training goes, ``metadata.json`` at its end.
+* Both folders are locked for the run (:class:`workbench.lock.FolderLock`): a second run on
+  either is refused before any work.  Ctrl-C and SIGTERM, also when they reach the environment
+  processes (which ignore SIGINT) or kill them first, save the checkpoint; so does the death of an
+  environment process.
   Training stops at ``total_timesteps`` or, if set, after ``max_wall_s`` seconds of wall time
   (summed over resumed sessions).
 * :class:`SACReference` loads a saved policy and acts through the Reference protocol at the
@@ -31,11 +36,13 @@ import json
 import math
 import os
 import signal
+import tempfile
 import threading
 import time
 import uuid
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -43,11 +50,13 @@ from typing import Any
 
 import numpy as np
 
+from baselines._archive import zip_defect
 from baselines.sac.config import SACConfig
 from baselines.sac.policy_set import (
     SET_FILES,
     incomparable,
     install_set,
+    load_policy,
     read_metadata,
     recorded_score,
     recover,
@@ -55,8 +64,9 @@ from baselines.sac.policy_set import (
     signals_held,
 )
 from workbench.analysis.provenance import provenance
-from workbench.errors import UsageError
-from workbench.io import atomic_write_bytes, atomic_write_json, atomic_write_text, check_output_dir, dumps
+from workbench.errors import ReferenceProtocolError, UsageError
+from workbench.io import atomic_write_json, atomic_write_text, check_output_dir, dumps
+from workbench.lock import FolderLock
 from workbench.paths import PROJECT_ROOT, RUNS_DIR, SAC_DIR, SAC_DR_DIR, SAC_PAPER_DIR
 from workbench.references.protocol import TRAINING_CURVE_COLUMNS
 from workbench.sim.env import TASK1_GOALS, SwingUpEnv
@@ -219,15 +229,187 @@ class TrainResult:
     baseline_score: float | None = None
     signal: int | None = None
     session_scores: list[float] = field(default_factory=list)
+    #: why the run stopped early other than by a signal (an environment process died), its checkpoint saved
+    failure: str | None = None
 
     @property
     def exit_code(self) -> int:
-        """0, or 128 + the signal that interrupted the run (130 for Ctrl-C, 143 for SIGTERM)."""
-        return 128 + int(self.signal or signal.SIGINT) if self.interrupted else 0
+        """0; 128 + the signal that interrupted the run (130 for Ctrl-C, 143 for SIGTERM); 1 after a failure."""
+        if self.interrupted:
+            return 128 + int(self.signal or signal.SIGINT)
+        return 1 if self.failure is not None else 0
 
 
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM, through the same save-and-stop path as Ctrl-C."""
+class _Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM while training: the run stops, saves its checkpoint and returns (``signum`` says which)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _Stop:
+    """The SIGINT and SIGTERM handlers of a training (main thread only; a signal ignored at the start stays so).
+
+    Armed, the first signal raises :class:`_Interrupted` where the run is; from then on, and while
+    disarmed (the environment processes are starting; the run is stopping and saving), signals are
+    only recorded, so a second Ctrl-C cannot cut the checkpoint short.  :meth:`arm` acts on one
+    recorded meanwhile.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.armed = True
+        self.previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if self.armed:
+            self.armed = False
+            raise _Interrupted(signum)
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for s in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(s) is not signal.SIG_IGN:
+                self.previous[s] = signal.signal(s, self._handle)
+
+    def disarm(self) -> None:
+        self.armed = False
+
+    def arm(self) -> None:
+        """Act on signals again; one that came while disarmed is acted on now (raises :class:`_Interrupted`)."""
+        if self.signum is not None:
+            raise _Interrupted(self.signum)
+        self.armed = True
+
+    def restore(self) -> None:
+        for s, handler in self.previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        self.previous.clear()
+
+
+#: what the loss of an environment process looks like in the parent: its end of the pipe closed
+_WORKER_LOST = (EOFError, ConnectionError)
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while environment processes are started: they inherit it (a terminal's Ctrl-C reaches the
+    whole process group; the parent alone decides what it does), and Python leaves an inherited ignored
+    SIGINT alone.  (As :func:`workbench.sweep.run._sigint_ignored` does for the Dask workers.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _worker_env(config: dict[str, Any]) -> SwingUpEnv:
+    """An environment process's environment; the process ignores SIGINT (also where it inherited another
+    disposition): Ctrl-C stops the parent, which then closes its environment processes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return _training_env(config)
+
+
+def _start_env_processes(config: dict[str, Any], n_envs: int, stop: _Stop) -> Any:
+    """``n_envs`` environment processes stepped in parallel (SB3's ``SubprocVecEnv``), ignoring SIGINT.
+
+    With the forkserver start method (Linux, macOS) the server is started under an ignored SIGINT, so
+    every process it forks ignores it from its first instruction; with ``spawn`` the processes are
+    started under it.  A signal to this process while they start (a few seconds: each imports the
+    simulator) waits until they have (``stop`` disarmed): then they are closed and it is acted on,
+    rather than leaving processes half-started that complain of a broken pipe.
+    """
+    import functools
+    import multiprocessing as mp
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    make = functools.partial(_worker_env, config)
+    forkserver = "forkserver" in mp.get_all_start_methods()
+    if forkserver:
+        from multiprocessing import forkserver as server
+
+        with _sigint_ignored():
+            server.ensure_running()
+    env = SubprocVecEnv.__new__(SubprocVecEnv)  # held here from the start: closed whatever stops its start
+    stop.disarm()
+    try:
+        try:
+            if forkserver:
+                env.__init__([make] * n_envs, start_method="forkserver")
+            else:
+                with _sigint_ignored():
+                    env.__init__([make] * n_envs, start_method="spawn")
+        except _WORKER_LOST:
+            _await_signal(stop)  # killed by a signal to the whole process group: that signal stops the run
+            if stop.signum is None:
+                raise
+        stop.arm()
+    except BaseException:
+        _close_env(env)
+        raise
+    return env
+
+
+def _await_signal(stop: _Stop, wait: float = 1.0) -> None:
+    """Give a signal to the whole process group (``kill -TERM -- -PGID``), which may end an environment
+    process a moment before this process runs its handler, ``wait`` seconds to be recorded in ``stop``."""
+    deadline = time.monotonic() + wait
+    while stop.signum is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
+def _dead_workers(env: Any) -> list[str]:
+    """The environment processes of ``env`` that have ended, each as ``"pid P, how it ended"``."""
+    dead = []
+    for proc in getattr(env, "processes", []):
+        if proc.is_alive():
+            continue
+        code = proc.exitcode
+        how = (f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 and
+               -code in signal.valid_signals() else f"exit code {code}")
+        dead.append(f"pid {proc.pid}, {how}")
+    return dead
+
+
+def _close_env(env: Any, timeout: float = 10.0) -> None:
+    """Close the training environments; environment processes quietly, whatever state they are in.
+
+    SB3's ``SubprocVecEnv.close`` raises ``BrokenPipeError`` or ``EOFError`` where a process has died
+    (killed by the same signal that stopped the run, say) and waits forever for one that hangs: here
+    each pipe is drained of what it holds and told to close as far as it still can be (a process
+    still computing a step sends its result into the pipe, then reads the close), each process is
+    given ``timeout`` seconds to end and terminated after that.
+    """
+    if not hasattr(env, "step_async"):  # one environment in this process, not a vectorised one
+        env.close()
+        return
+    if getattr(env, "closed", False):
+        return
+    # (a SubprocVecEnv whose start was cut short has the pipes and processes it had made so far)
+    remotes, processes = getattr(env, "remotes", ()), getattr(env, "processes", [])
+    for remote in remotes:
+        try:
+            while remote.poll(0):  # a step's result the run stopped before reading (a later one is left unread)
+                remote.recv()
+            remote.send(("close", None))
+        except (EOFError, OSError, ValueError):  # its process is gone (OSError includes BrokenPipeError)
+            pass
+    for proc in processes:
+        proc.join(timeout)
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(timeout)
+    for remote in remotes:
+        remote.close()
+    env.waiting, env.closed = False, True
 
 
 class _Monitor:
@@ -259,17 +441,56 @@ class _Monitor:
                 "last_checkpoint": self.last_checkpoint}
 
 
+#: the checkpoint's files, in the order they are renamed into place (the state, which describes the others, last)
+CHECKPOINT_FILES = ("last.zip", "last_replay_buffer.pkl", "last_state.json")
+
+
+def _write_temp(folder: Path, name: str, data: bytes) -> Path:
+    """``data`` in full, synced, under a temporary name beside ``folder/name`` (the caller renames it)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return Path(tmp)
+
+
 def _checkpoint(model: Any, run_dir: Path, mon: _Monitor, config: SACConfig) -> None:
-    """Model with optimiser state, replay buffer and bookkeeping, each written atomically."""
+    """The model with its optimiser state, its replay buffer and the bookkeeping, as one checkpoint.
+
+    The three files are written in full under temporary names, then renamed into place one after
+    the other with the signals held (a Ctrl-C waits for all three); ``last_state.json`` comes last and
+    records the size and SHA-256 of the other two, which ``--resume`` checks before it loads them.
+    """
     run_dir.mkdir(parents=True, exist_ok=True)
+    steps = int(model.num_timesteps)
     buf = io.BytesIO()
     model.save(buf)
-    atomic_write_bytes(run_dir / "last.zip", buf.getvalue())
-    tmp = run_dir / ".last_replay_buffer.pkl.tmp"
-    model.save_replay_buffer(tmp)
-    os.replace(tmp, run_dir / "last_replay_buffer.pkl")
-    mon.last_checkpoint = model.num_timesteps
-    atomic_write_json(run_dir / "last_state.json", {"config": config.to_dict(), **mon.state(model.num_timesteps)})
+    policy = buf.getvalue()
+    buf = io.BytesIO()
+    model.save_replay_buffer(buf)
+    replay = buf.getvalue()
+    del buf
+    records = {name: {"bytes": len(data), "sha256": sha256(data)}
+               for name, data in (("last.zip", policy), ("last_replay_buffer.pkl", replay))}
+    state = {"config": config.to_dict(), **mon.state(steps), "last_checkpoint": steps, "files": records}
+    temps: dict[str, Path] = {}
+    try:
+        for name, data in zip(CHECKPOINT_FILES, (policy, replay, dumps(state).encode()), strict=True):
+            temps[name] = _write_temp(run_dir, name, data)
+        with signals_held():
+            for name in CHECKPOINT_FILES:
+                os.replace(temps.pop(name), run_dir / name)
+    finally:
+        for tmp in temps.values():
+            tmp.unlink(missing_ok=True)
+    mon.last_checkpoint = steps
 
 
 def _metadata(model: Any, mon: _Monitor, config: SACConfig, env: dict[str, Any]) -> dict[str, Any]:
@@ -323,6 +544,21 @@ def _check_folders(out_dir: Path, run_dir: Path, replace_shipped: bool) -> None:
     if run == out or out in run.parents:
         raise UsageError(f"--run-dir {str(run_dir)!r} lies inside --out {str(out_dir)!r}: the policy set there is "
                          "replaced as a whole folder; give the checkpoints a folder of their own")
+    here = Path.cwd().resolve()
+    if out == here or out in here.parents:
+        raise UsageError(f"--out {str(out_dir)!r} is the current folder or holds it: the policy set is swapped in "
+                         "as a whole folder; give it a folder of its own (the default is "
+                         f"{DEFAULT_OUT})")
+    if out_dir.is_dir():
+        sub = next((e.name for e in sorted(out_dir.iterdir()) if e.is_dir() and not e.is_symlink()), None)
+        if sub is not None:
+            raise UsageError(f"--out {str(out_dir)!r} holds a folder ({sub!r}), so it is no policy set's folder: "
+                             "the set is swapped in as a whole folder, with a copy of everything else there; "
+                             f"give it a folder of its own (the default is {DEFAULT_OUT})")
+    if (run_dir / "policy.zip").exists():
+        raise UsageError(f"--run-dir {str(run_dir)!r} holds a policy set (policy.zip): the run's metadata.json, "
+                         "reward_curve.csv and eval.csv would replace the set's; give the checkpoints a folder of "
+                         f"their own (the default is {DEFAULT_RUN_DIR})")
     if out in {Path(d).resolve() for d in (SHIPPED_DIR, *SHIPPED_SETS.values())} and not replace_shipped:
         raise UsageError(f"--out {str(out_dir)!r} is the shipped policy set: training replaces it only with "
                          f"--replace-shipped (and then only by a policy that evaluates better); the default --out "
@@ -362,6 +598,78 @@ def _existing_score(out_dir: Path, config: SACConfig, env_config: dict[str, Any]
                      f"{reason}; choose another --out, or pass --overwrite to replace it at the first evaluation")
 
 
+def _resume_state(run_dir: Path, config: SACConfig) -> tuple[dict[str, Any], SACConfig]:
+    """The checkpoint state in ``run_dir`` and the configuration a resumed run continues with.
+
+    That is the checkpoint's, except that ``config.total_timesteps`` may raise the total (a lower one
+    is refused) and ``config.max_wall_s``, if set, replaces the wall-time limit.
+    """
+    state_path = run_dir / "last_state.json"
+    if not (state_path.is_file() and (run_dir / "last.zip").is_file()):
+        raise FileNotFoundError(f"no checkpoint to resume in {str(run_dir)!r} (expected last.zip, last_state.json)")
+    try:
+        state = json.loads(state_path.read_text())
+        saved = SACConfig.from_dict(state["config"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:  # UsageError is a ValueError
+        raise UsageError(f"checkpoint state {str(state_path)!r} is unreadable ({' '.join(str(exc).split())}); "
+                         "start afresh without --resume, or give another --run-dir") from None
+    if not isinstance(state, dict) or not isinstance(state.get("timesteps", 0), int):
+        raise UsageError(f"checkpoint state {str(state_path)!r} is not a training state; start afresh without "
+                         "--resume, or give another --run-dir")
+    if config.total_timesteps < saved.total_timesteps:
+        raise UsageError(f"--steps {config.total_timesteps}: below the total of {saved.total_timesteps} steps "
+                         f"of the checkpoint in {str(run_dir)!r} ({state.get('timesteps', 0)} done); --resume "
+                         f"can only raise it (give --steps >= {saved.total_timesteps}, or leave it out)")
+    saved.total_timesteps = config.total_timesteps
+    if config.max_wall_s is not None:
+        saved.max_wall_s = config.max_wall_s
+    return state, saved
+
+
+def _check_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
+    """Refuse (one line naming the file) a checkpoint whose model or replay buffer is missing or cut short.
+
+    ``last_state.json`` records each file's size and SHA-256 (checkpoints of this version); a file
+    that does not match is truncated or from another checkpoint.  Without a record, ``last.zip`` must
+    be a complete zip archive and the buffer a complete pickle; loading them checks the rest.
+    """
+    records = state.get("files") if isinstance(state.get("files"), dict) else {}
+    again = "start afresh without --resume, or give another --run-dir"
+    for name in CHECKPOINT_FILES[:2]:
+        path = run_dir / name
+        where = f"checkpoint {str(path)!r}"
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise UsageError(f"{where} is missing: --resume needs the model and the replay buffer saved with it "
+                             f"(last.zip, last_replay_buffer.pkl); {again}") from None
+        except OSError as exc:
+            raise UsageError(f"{where}: unreadable ({exc.strerror or exc}); {again}") from None
+        record = records.get(name)
+        if isinstance(record, dict):
+            if len(data) != record.get("bytes") or sha256(data) != record.get("sha256"):
+                raise UsageError(f"{where} is not the file last_state.json records ({len(data)} bytes, expected "
+                                 f"{record.get('bytes')} with its SHA-256): truncated or from another checkpoint; "
+                                 f"{again}")
+            continue
+        defect = zip_defect(data) if name == "last.zip" else (None if data.endswith(b".") else
+                                                               "truncated: the pickle does not end")
+        if defect is not None:
+            raise UsageError(f"{where}: {defect}; {again}")
+
+
+def _check_init_policy(name: str, path: Path) -> None:
+    """Refuse (one line naming the file) an ``init_policy`` that is missing, truncated or not a SAC policy."""
+    if not path.is_file():
+        raise UsageError(f"init_policy {name!r}: no policy at {str(path)!r} (the preset starts from a trained "
+                         "policy; train or restore that one first)")
+    try:
+        load_policy(path)
+    except ReferenceProtocolError as exc:
+        prefix = "init_policy" if name == str(path) else f"init_policy {name!r}"
+        raise UsageError(f"{prefix}: {exc}; expected a SAC policy.zip as `workbench train sac` writes it") from None
+
+
 def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | Path | None = None,
           resume: bool = False, progress: bool = True, log: Callable[[str], None] = print,
           on_step: Callable[[int], None] | None = None, *, overwrite: bool = False,
@@ -374,65 +682,95 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
     folder (:data:`SHIPPED_DIR`) only with ``replace_shipped``.  With ``resume``, training
     continues from ``run_dir``'s last checkpoint with its configuration, except that
     ``config.total_timesteps`` may raise the total (not lower it: refused) and
-    ``config.max_wall_s``, if set, replaces the wall-time limit.  Ctrl-C or SIGTERM save a
-    checkpoint, then return with ``interrupted = True`` and the ``signal``.  ``on_step(timesteps)``
+    ``config.max_wall_s``, if set, replaces the wall-time limit.
+
+    Both folders are locked for the run (:class:`workbench.lock.FolderLock`): a second run on either
+    is refused (:class:`~workbench.lock.FolderBusy`, a UsageError naming the holder) before any work.
+    Bad input (a checkpoint or ``init_policy`` that is missing, truncated or corrupt) is refused with
+    a one-line UsageError before training.  Ctrl-C or SIGTERM (also when the environment processes
+    got it first) save a checkpoint, then return with ``interrupted = True`` and the ``signal``; an
+    environment process that dies saves it too and returns with ``failure``.  ``on_step(timesteps)``
     is called after every agent step (monitoring; raising ``KeyboardInterrupt`` there interrupts).
     """
-    import functools
-
-    import torch
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import SubprocVecEnv
-    from tqdm import tqdm
-
     out_dir = Path(out_dir) if out_dir is not None else Path(DEFAULT_OUT)
     run_dir = Path(run_dir) if run_dir is not None else Path(DEFAULT_RUN_DIR)
     _check_folders(out_dir, run_dir, replace_shipped)
     state: dict[str, Any] | None = None
     if resume:
-        state_path = run_dir / "last_state.json"
-        if not (state_path.is_file() and (run_dir / "last.zip").is_file()):
-            raise FileNotFoundError(f"no checkpoint to resume in {str(run_dir)!r} (expected last.zip, "
-                                    "last_state.json)")
-        try:
-            state = json.loads(state_path.read_text())
-            saved = SACConfig.from_dict(state["config"])
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise UsageError(f"checkpoint state {str(state_path)!r} is unreadable ({' '.join(str(exc).split())}); "
-                             "start afresh without --resume, or give another --run-dir") from None
-        if config.total_timesteps < saved.total_timesteps:
-            raise UsageError(f"--steps {config.total_timesteps}: below the total of {saved.total_timesteps} steps "
-                             f"of the checkpoint in {str(run_dir)!r} ({state.get('timesteps', 0)} done); --resume "
-                             f"can only raise it (give --steps >= {saved.total_timesteps}, or leave it out)")
-        saved.total_timesteps = config.total_timesteps
-        if config.max_wall_s is not None:
-            saved.max_wall_s = config.max_wall_s
-        config = saved
-    if recover(out_dir):
-        log(f"restored the previous policy set in {out_dir} (a swap had been cut short)")
+        state, config = _resume_state(run_dir, config)
     init = resolve_init_policy(config.init_policy) if state is None else None
-    if init is not None and not init.is_file():
-        raise UsageError(f"init_policy {config.init_policy!r}: no policy at {str(init)!r} (the preset starts from "
-                         "a trained policy; train or restore that one first)")
+    if init is not None:
+        _check_init_policy(str(config.init_policy), init)
+    with ExitStack() as held:
+        held.enter_context(FolderLock(run_dir, "--run-dir"))
+        if state is not None:
+            _check_checkpoint(run_dir, state)
+        if recover(out_dir):
+            log(f"restored the previous policy set in {out_dir} (a swap had been cut short)")
+        held.enter_context(FolderLock(out_dir, "--out"))
+        return _train(config, out_dir, run_dir, state, init, progress=progress, log=log, on_step=on_step,
+                      overwrite=overwrite)
+
+
+def _train(config: SACConfig, out_dir: Path, run_dir: Path, state: dict[str, Any] | None, init: Path | None, *,
+           progress: bool, log: Callable[[str], None], on_step: Callable[[int], None] | None,
+           overwrite: bool) -> TrainResult:
+    """:func:`train` once its input is checked and its folders locked."""
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
     torch.set_num_threads(config.threads)
     eval_env = config.make_env(randomise=False)
     # the training environments' settings: the evaluation one's, with the training randomisation
     env_config = {**eval_env.config(), "randomisation": config.randomisation().to_dict(), "n_envs": config.n_envs}
     run_id = (state or {}).get("run_id") or uuid.uuid4().hex  # kept across resumes: a set of this run is its own
     baseline = _existing_score(out_dir, config, env_config, run_id, overwrite, log)  # as the metadata records
-    make = functools.partial(_training_env, config.to_dict())
     # one environment in this process, or n_envs processes stepped in parallel (the gradient steps use
     # config.threads torch threads in this one)
-    env = make() if config.n_envs == 1 else SubprocVecEnv([make] * config.n_envs)
+    stop = _Stop()  # from here to the end: Ctrl-C and SIGTERM stop the run (before training: and nothing else)
+    stop.install()
+    env = None
+    try:
+        env = (_training_env(config.to_dict()) if config.n_envs == 1 else
+               _start_env_processes(config.to_dict(), config.n_envs, stop))
+        model = _load_model(SAC, config, env, run_dir, state, init, log)
+        return _learn(model, config, env, eval_env, env_config, out_dir, run_dir, state, run_id, baseline, stop,
+                      progress=progress, on_step=on_step, BaseCallback=BaseCallback, tqdm=tqdm)
+    finally:
+        stop.disarm()
+        if env is not None:
+            _close_env(env)
+        stop.restore()
+
+
+def _load_model(SAC: Any, config: SACConfig, env: Any, run_dir: Path, state: dict[str, Any] | None,
+                init: Path | None, log: Callable[[str], None]) -> Any:
+    """The model to train: the checkpoint's (``state``), one from ``init``'s weights, or a new one."""
+    again = "start afresh without --resume, or give another --run-dir"
     if state is not None:
-        model = SAC.load(run_dir / "last.zip", env=env, device="cpu")
-        if (run_dir / "last_replay_buffer.pkl").is_file():
-            model.load_replay_buffer(run_dir / "last_replay_buffer.pkl")
-        log(f"resuming at step {model.num_timesteps} ({state['episodes']} episodes) from {run_dir}")
-    elif init is not None:
-        model = SAC.load(init, env=env, device="cpu", learning_starts=config.learning_starts,
-                         buffer_size=config.buffer_size, seed=config.seed)
+        path = run_dir / "last.zip"
+        try:
+            model = SAC.load(path, env=env, device="cpu")
+        except Exception as exc:  # SB3 and torch raise many kinds on a bad archive: one line names it
+            raise UsageError(f"checkpoint {str(path)!r} cannot be loaded ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())}); {again}") from None
+        path = run_dir / "last_replay_buffer.pkl"
+        try:
+            model.load_replay_buffer(path)
+        except Exception as exc:
+            raise UsageError(f"checkpoint {str(path)!r} cannot be loaded ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())}); {again}") from None
+        log(f"resuming at step {model.num_timesteps} ({state.get('episodes', 0)} episodes) from {run_dir}")
+        return model
+    if init is not None:
+        try:
+            model = SAC.load(init, env=env, device="cpu", learning_starts=config.learning_starts,
+                             buffer_size=config.buffer_size, seed=config.seed)
+        except Exception as exc:
+            raise UsageError(f"init_policy {str(init)!r} cannot be loaded to train on ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())})") from None
         arch = list(getattr(model.policy, "net_arch", None) or model.policy_kwargs.get("net_arch", []))
         if arch and arch != list(config.net_arch):
             raise UsageError(f"init_policy {config.init_policy!r} has hidden layers {arch}, the configuration "
@@ -440,12 +778,19 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
         model.set_random_seed(config.seed)
         model.num_timesteps, model._n_updates = 0, 0  # a new run: its steps count from 0
         log(f"starting from the weights of {init}")
-    else:
-        model = SAC("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
-                    learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
-                    gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
-                    ent_coef=config.ent_coef, policy_kwargs={"net_arch": list(config.net_arch)},
-                    seed=config.seed, device="cpu", verbose=0)
+        return model
+    return SAC("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+               learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+               gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+               ent_coef=config.ent_coef, policy_kwargs={"net_arch": list(config.net_arch)},
+               seed=config.seed, device="cpu", verbose=0)
+
+
+def _learn(model: Any, config: SACConfig, env: Any, eval_env: SwingUpEnv, env_config: dict[str, Any],
+           out_dir: Path, run_dir: Path, state: dict[str, Any] | None, run_id: str, baseline: float | None,
+           stop: _Stop, *, progress: bool, on_step: Callable[[int], None] | None, BaseCallback: type,
+           tqdm: Any) -> TrainResult:
+    """The training loop of :func:`train`: learn, evaluate, install better sets, checkpoint, and stop well."""
     mon = _Monitor(state, run_id)
     mon.sessions.append({"started": datetime.now(UTC).isoformat(timespec="seconds"),
                          "from_step": int(model.num_timesteps)})
@@ -528,46 +873,51 @@ def train(config: SACConfig, out_dir: str | Path | None = None, run_dir: str | P
                 return False  # stops learning; the final evaluation and outputs follow
             return True
 
-    def on_sigterm(signum: int, frame: Any) -> None:
-        raise _Terminated
-
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, on_sigterm)
     bar = tqdm(total=config.total_timesteps, initial=int(model.num_timesteps), unit="step", disable=not progress,
                mininterval=5.0, dynamic_ncols=True, desc=f"SAC ({config.reward})")
-    interrupted, signum = False, None
+    interrupted, signum, failure = False, None, None
     stopped = ["total_timesteps"]
     try:
-        remaining = config.total_timesteps - int(model.num_timesteps)
-        if remaining > 0:
-            model.learn(remaining, callback=Callback(), reset_num_timesteps=False)
-        if mon.last_eval < model.num_timesteps:
-            run_eval(int(model.num_timesteps))
-    except KeyboardInterrupt as exc:
-        interrupted = True
-        signum = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
-        stopped[0] = "interrupted"
-        bar.write(f"interrupted ({signal.Signals(signum).name}) at step {model.num_timesteps}: saving a checkpoint "
-                  f"in {run_dir}")
+        try:
+            try:
+                remaining = config.total_timesteps - int(model.num_timesteps)
+                if remaining > 0:
+                    model.learn(remaining, callback=Callback(), reset_num_timesteps=False)
+                if mon.last_eval < model.num_timesteps:
+                    run_eval(int(model.num_timesteps))
+            except _WORKER_LOST as exc:
+                stop.disarm()
+                _await_signal(stop)
+                dead = _dead_workers(env)
+                if not dead and stop.signum is None:
+                    raise  # not an environment process: a fault of its own
+                if stop.signum is None:  # not the signal that also stopped this process: a failure
+                    failure = (f"an environment process died ({'; '.join(dead)})" if dead else
+                               f"an environment process was lost ({type(exc).__name__})")
+        except KeyboardInterrupt:  # a signal (first or during the handling of a lost environment), or on_step
+            interrupted = True
+        stop.disarm()  # from here on a signal is recorded, not acted on: the checkpoint is written whole
+        bar.close()
+        if interrupted or stop.signum is not None:  # (a lost environment under the same signal included)
+            interrupted, signum = True, stop.signum or signal.SIGINT
+            stopped[0], failure = "interrupted", None
+        elif failure is not None:
+            stopped[0] = "environment process died"
+        mon.sessions[-1].update({"to_step": int(model.num_timesteps), "wall_s": mon.wall() - mon.wall_before})
+        _checkpoint(model, run_dir, mon, config)
+        write_csv(run_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
+        write_csv(run_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
+        meta = _metadata(model, mon, config, env_config)
+        meta["policy"]["file"] = str(out_dir / "policy.zip") if written else None
+        meta.update(interrupted=interrupted, stopped_by=stopped[0], failure=failure,
+                    output={"out_dir": str(out_dir), "written": written, "baseline_score": baseline})
+        atomic_write_json(run_dir / "metadata.json", meta)
+        _close_env(env)  # after the checkpoint: a process that hangs cannot cost it
     finally:
         bar.close()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-        if config.n_envs > 1:
-            env.close()
-    mon.sessions[-1].update({"to_step": int(model.num_timesteps), "wall_s": mon.wall() - mon.wall_before})
-    _checkpoint(model, run_dir, mon, config)
-    write_csv(run_dir / "reward_curve.csv", CURVE_COLUMNS, mon.curve)
-    write_csv(run_dir / "eval.csv", EVAL_COLUMNS, mon.evals)
-    meta = _metadata(model, mon, config, env_config)
-    meta["policy"]["file"] = str(out_dir / "policy.zip") if written else None
-    meta.update(interrupted=interrupted, stopped_by=stopped[0],
-                output={"out_dir": str(out_dir), "written": written, "baseline_score": baseline})
-    atomic_write_json(run_dir / "metadata.json", meta)
     return TrainResult(out_dir, int(model.num_timesteps), mon.episodes, mon.wall(), interrupted, mon.best_score, meta,
                        run_dir=run_dir, written=written, baseline_score=baseline, signal=signum,
-                       session_scores=scores)
+                       session_scores=scores, failure=failure)
 
 
 __all__ = ["SACConfig", "TrainResult", "train", "evaluate", "rollout", "eval_score", "meets_task1_goals",

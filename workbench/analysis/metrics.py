@@ -127,6 +127,7 @@ class EpisodeMetrics:
     limits: LimitMetrics
     wall_s: float
     real_time_factor: float
+    controller: str = "nominal"  # the whole-body controller's variant (workbench.control.factory)
     time_to_reach: TimeToReach | None = None
     optimality_gap: float | None = None  # peak |q2| / the optimum's on the same scenario
     reference_spec: str | None = None  # what the user passed
@@ -139,6 +140,7 @@ class EpisodeMetrics:
         return cls(reference=reference, scenario=scenario.summary(), status=status, reason=reason,
                    peak_q2_rad=NAN, q2_at_end_rad=NAN, energy_gain_J=NAN, task1=Task1Metrics.blank(),
                    thrust=ThrustMetrics.blank(), limits=LimitMetrics.blank(), wall_s=0.0, real_time_factor=NAN,
+                   controller=scenario.controller,
                    time_to_reach=None if amplitude is None else TimeToReach(amplitude, NAN))
 
     @property
@@ -267,6 +269,7 @@ def episode_metrics(trace: Trace, scenario: Scenario, reference: str, dt: float 
         limits=limit_metrics(trace, scenario),
         wall_s=trace.wall_s,
         real_time_factor=sim_s / trace.wall_s if trace.wall_s > 0 else NAN,
+        controller=scenario.controller,
         time_to_reach=None if amplitude is None else TimeToReach(amplitude, time_to_reach(trace, amplitude)),
     )
 

@@ -64,12 +64,14 @@ def machine() -> dict[str, Any]:
     return {"host": platform.node(), "platform": platform.platform(), "cpu": cpu_model(), "cpus": usable_cpus()}
 
 
-def provenance() -> dict[str, Any]:
-    """Project version and commit, package versions, machine, date, the command line."""
+def provenance(controllers: tuple[str, ...] | list[str] | None = None) -> dict[str, Any]:
+    """Project version and commit, package versions, machine, date, the command line; with
+    ``controllers``, the whole-body controller variants the result was made with."""
     from workbench import __version__
 
     commit = _git("rev-parse", "HEAD")
     dirty = _git("status", "--porcelain", "--untracked-files=no")
+    extra = {} if controllers is None else {"controllers": list(controllers)}
     return {
         "project_version": __version__,
         "git_commit": commit or "not available",
@@ -78,4 +80,5 @@ def provenance() -> dict[str, Any]:
         "machine": machine(),
         "date_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S UTC"),
         "command": " ".join(["workbench", *sys.argv[1:]]) if sys.argv and "workbench" in sys.argv[0] else "",
+        **extra,
     }

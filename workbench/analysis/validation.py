@@ -9,7 +9,10 @@
   skew-symmetry of ``M_dot - 2C``, ``mu12 + mu21^T = 0``, ``qdot^T tau_u = 0``.
 * The swing period, simulated and linearised (:mod:`workbench.analysis.linearise`).
 * Decoupling sweep: q5/q7 sinusoids (2 Hz, +-0.3 rad, 90 deg apart, 10 s) with and without
-  the null-space projection; task-1 error of each.
+  the null-space projection; task-1 error of each (for the controller variant asked for).
+* The disturbance observer (variants ``observer`` and ``robust``) against a known injected
+  disturbance: a constant generalized force and a payload, the estimate after 0.5 s against
+  the generalized force the nominal model misses (:func:`observer_check`).
 """
 
 from __future__ import annotations
@@ -70,18 +73,19 @@ def invariants(plant: Plant, controller: HierarchicalController, seed: int = 0) 
     }
 
 
-def decoupling(duration_s: float = 10.0, frequency_hz: float = 2.0, amplitude: float = 0.3) -> dict[str, float]:
+def decoupling(duration_s: float = 10.0, frequency_hz: float = 2.0, amplitude: float = 0.3,
+               controller: str = "nominal") -> dict[str, float]:
     """Task-1 error under fast task-2 sweeps, with and without the null-space projection."""
     # The sweep's yaw reaction (~3.4 N m) exceeds the default 2 N m platform torque; the
     # decoupling is a property of the unsaturated controller, so the platform limits are lifted
     # here (the arm's torques stay inside Kinova's limits: ~27 of 39 N m at q5), and so are the
     # reference shaping's rate and acceleration bounds: the sweep is meant to reach the controller.
     sc = Scenario(q2_0=0.1, duration_s=duration_s, rate_limit=math.inf, accel_limit=math.inf,
-                  platform_force_N=1000.0, platform_torque_Nm=100.0)
+                  platform_force_N=1000.0, platform_torque_Nm=100.0, controller=controller)
     result: dict[str, float] = {}
     for label, projection in (("with_projection", True), ("without_projection", False)):
         ep = Episode(sc)
-        ep.controller.projection = projection
+        getattr(ep.controller, "inner", ep.controller).projection = projection  # a state estimate's hierarchy
         tr = ep.run(Sine(frequency_hz, amplitude, math.pi / 2, ramp_s=0.5), "sweep")
         t1 = task1_metrics(tr)
         result[f"{label}_y_e_max_mm"] = t1.y_e_max_mm
@@ -90,6 +94,58 @@ def decoupling(duration_s: float = 10.0, frequency_hz: float = 2.0, amplitude: f
     result["ratio"] = min(result["without_projection_y_e_max_mm"] / result["with_projection_y_e_max_mm"],
                           result["without_projection_orientation_max_mrad"]
                           / result["with_projection_orientation_max_mrad"])
+    return result
+
+
+#: the constant generalized force :func:`observer_check` injects [N m on the hinges q1..q10]
+INJECTED_FORCE = np.array([0.4, 0.3, -0.5, 0.8, -0.6, 0.4, 0.5, 0.08, -0.06, 0.05])
+#: the payload it adds at the flange [kg]
+INJECTED_PAYLOAD_KG = 0.2
+
+
+def _missing_force(nominal: Plant, simulated: Any) -> np.ndarray:
+    """The generalized force the nominal model misses in the simulated step just taken.
+
+    The nominal inverse dynamics of the simulated motion, ``M qacc + C qdot + g`` at the state the
+    step started from (``mj_inverse`` on the nominal model), less what the actuators delivered.
+    """
+    d = mujoco.MjData(nominal.model)
+    d.qpos[:], d.qvel[:], d.qacc[:] = simulated.qpos, simulated.qvel, simulated.qacc
+    mujoco.mj_inverse(nominal.model, d)
+    return d.qfrc_inverse - simulated.qfrc_actuator
+
+
+def observer_check(controller: str = "observer", duration_s: float = 0.5) -> dict[str, Any]:
+    """The observer's estimate against known disturbances after ``duration_s`` of holding the home pose.
+
+    Two episodes from q2(0) = 0: a constant generalized force :data:`INJECTED_FORCE` applied to the
+    simulated plant (``qfrc_applied``), and a payload of :data:`INJECTED_PAYLOAD_KG` at the flange
+    that the model does not know.  The truth of each is the generalized force the nominal model
+    misses over the last step (:func:`_missing_force`: for the constant force, that force); the
+    relative error is ``|r - truth| / |truth|`` (``ok`` within 5 %).
+    """
+    from workbench.references.protocol import ElbowSample
+
+    result: dict[str, Any] = {"controller": controller, "duration_s": duration_s}
+    hold = ElbowSample(np.zeros(2))
+    for label, pert in (("constant_force", {}), ("payload", {"payload_mass_kg": INJECTED_PAYLOAD_KG})):
+        ep = Episode(Scenario(q2_0=0.0, controller=controller, **pert))
+        ctrl = getattr(ep.controller, "inner", ep.controller)
+        if not hasattr(ctrl, "disturbance"):
+            raise ValueError(f"controller {controller!r} has no disturbance observer")
+        ep.loop.reset(ep.initial_state())
+        d = ep.plant.data
+        if label == "constant_force":
+            d.qfrc_applied[:] = INJECTED_FORCE
+        n = int(round(duration_s / ep.plant.dt))
+        ep.loop.advance(n - 1, hold)
+        truth = _missing_force(ep.nominal_plant, d) if label == "payload" else INJECTED_FORCE.copy()
+        ep.loop.advance(1, hold)  # the observer folds in the step the truth was taken of
+        r = ctrl.disturbance
+        err = float(np.linalg.norm(r - truth) / np.linalg.norm(truth))
+        result[label] = {"estimate": r.tolist(), "truth": truth.tolist(), "relative_error": err,
+                         "status": ep.loop.status, "ok": bool(err <= 0.05 and ep.loop.status == "ok")}
+    result["ok"] = bool(result["constant_force"]["ok"] and result["payload"]["ok"])
     return result
 
 
@@ -103,8 +159,12 @@ def documented(plant: Plant, tolerance: float | None = None) -> dict[str, Any]:
             "mismatches": [c.line() for c in rows if not c.ok], "values": {c.key: c.to_dict() for c in rows}}
 
 
-def validate(seed: int = 0, tolerance: float | None = None) -> dict[str, Any]:
-    """Everything ``workbench validate`` reports (``documented["ok"]``: the model's values are the documented ones)."""
+def validate(seed: int = 0, tolerance: float | None = None, controller: str = "nominal") -> dict[str, Any]:
+    """Everything ``workbench validate`` reports (``documented["ok"]``: the model's values are the documented ones).
+
+    ``controller``: the variant whose decoupling is measured (and, with an observer, checked by
+    :func:`observer_check`); the invariants and the linearisation are the hierarchy's own.
+    """
     ep = Episode(Scenario())
     plant = ep.plant
     com = plant.com(plant.home_q)
@@ -122,5 +182,8 @@ def validate(seed: int = 0, tolerance: float | None = None) -> dict[str, Any]:
         "equilibrium_residual": lin.residual,
     }
     out.update(invariants(plant, ep.controller, seed))
-    out["decoupling"] = decoupling()
+    out["controller"] = controller
+    out["decoupling"] = decoupling(controller=controller)
+    if controller in ("observer", "robust"):
+        out["observer"] = observer_check(controller)
     return out

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from workbench.scenario import LIMIT_PROFILES, MODES, Scenario
+from workbench.scenario import CONTROLLERS, LIMIT_PROFILES, MODES, Scenario
 
 
 def finite_float(lo: float, hi: float, unit: str, allow_inf: bool = False):
@@ -64,8 +66,19 @@ def seed_int(text: str) -> int:
     return value
 
 
+def add_controller_arg(p: argparse.ArgumentParser, repeatable: bool = False) -> None:
+    """``--controller NAME``: the whole-body controller's variant (``docs/observer.md``)."""
+    text = ("whole-body controller: nominal (the paper's hierarchy, default), observer (with a disturbance "
+            "observer), estimator (on a Kalman-filtered state), robust (both)")
+    if repeatable:
+        p.add_argument("--controller", choices=CONTROLLERS, action="append", dest="controller", metavar="NAME",
+                       help=text + "; repeatable: each is a dimension of the sweep, like --reference")
+    else:
+        p.add_argument("--controller", choices=CONTROLLERS, metavar="NAME", help=text)
+
+
 def add_scenario_args(p: argparse.ArgumentParser, multi_q2: bool = False) -> None:
-    """``--q2-0 --duration --mode --limits --config --rate-limit --accel-limit --seed``."""
+    """``--q2-0 --duration --mode --limits --config --rate-limit --accel-limit --seed --controller``."""
     p.add_argument("--config", type=path_arg("scenario file (FILE.toml)"), metavar="FILE.toml",
                    help="scenario file (TOML); command-line options override its values")
     q2_help = "initial swing angle q2(0) [rad], in [-1.5, 1.5]"
@@ -87,6 +100,7 @@ def add_scenario_args(p: argparse.ArgumentParser, multi_q2: bool = False) -> Non
     p.add_argument("--seed", type=seed_int,
                    help="seed of what is random in a run, passed to the reference in the scenario (default 0; "
                    "the nominal plant is deterministic)")
+    add_controller_arg(p)
 
 
 def scenario_from_args(args: argparse.Namespace, q2_0: float | None = None) -> Scenario:
@@ -97,8 +111,11 @@ def scenario_from_args(args: argparse.Namespace, q2_0: float | None = None) -> S
     if q2 is not None:
         changes["q2_0"] = q2
     for arg, key in (("duration", "duration_s"), ("mode", "mode"), ("limits", "limits"),
-                     ("rate_limit", "rate_limit"), ("accel_limit", "accel_limit"), ("seed", "seed")):
+                     ("rate_limit", "rate_limit"), ("accel_limit", "accel_limit"), ("seed", "seed"),
+                     ("controller", "controller")):
         value = getattr(args, arg, None)
+        if isinstance(value, list):  # a repeatable option (the sweep's --controller): its caller reads it
+            continue
         if value is not None:
             changes[key] = value
     return base.replace(**changes) if changes else base
@@ -125,3 +142,45 @@ def parse_options(items: list[str] | None) -> dict[str, Any]:
             except ValueError:
                 out[key] = value
     return out
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file: the same resolved path, or (both existing) the same inode."""
+    try:
+        if a.resolve() == b.resolve():
+            return True
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:  # unresolvable (a loop of links): the output check refuses it on its own
+        return False
+
+
+def reference_file(spec: str | None) -> Path | None:
+    """The source file a ``path/to/file.py:Class`` reference spec reads (``None`` for a name or ``module:Class``)."""
+    if not spec or ":" not in spec:
+        return None
+    path = spec.rpartition(":")[0]
+    return Path(path) if path.endswith(".py") or "/" in path or "\\" in path else None
+
+
+def refuse_shared_paths(outputs: Mapping[str, Path | None], inputs: Mapping[str, Path | None] | None = None) -> None:
+    """Refuse, before any work, two outputs of one run on one path, or an output on one of its inputs.
+
+    ``outputs``, ``inputs``: ``{option: path}`` (``None``: not given).  One of them would replace
+    the other (an atomic write swaps the file), so the run would leave one output, or destroy
+    what it read: a one-line :class:`~workbench.errors.UsageError` naming both options (exit 2).
+    """
+    from workbench.errors import UsageError
+
+    given = [(opt, Path(p)) for opt, p in outputs.items() if p is not None]
+    for i, (opt_a, a) in enumerate(given):
+        for opt_b, b in given[i + 1:]:
+            if _same_file(a, b):
+                raise UsageError(f"{opt_a} {str(a)!r} and {opt_b} {str(b)!r} are the same file: one output "
+                                 "would replace the other; give each its own path")
+    for opt_in, src in (inputs or {}).items():
+        if src is None:
+            continue
+        for opt_out, out in given:
+            if _same_file(out, Path(src)):
+                raise UsageError(f"{opt_out} {str(out)!r} is the file {opt_in} reads: writing it would destroy "
+                                 "that input; give another path")

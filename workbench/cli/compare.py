@@ -8,7 +8,15 @@ import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from workbench.cli.common import add_scenario_args, finite_float, int_range, path_arg, scenario_from_args
+from workbench.cli.common import (
+    add_scenario_args,
+    finite_float,
+    int_range,
+    path_arg,
+    reference_file,
+    refuse_shared_paths,
+    scenario_from_args,
+)
 from workbench.paper import INITIAL_ANGLES, PAPER_AMPLITUDE
 
 if TYPE_CHECKING:
@@ -25,9 +33,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "compare", help="run references x initial angles and write the PDF report (the main job)",
         description="Run every reference on every initial angle (each episode in its own process), "
-        "then write report.pdf, metrics.json, metrics.csv and the traces under --out. A reference that "
-        "fails or diverges is marked in the report and the others complete; outputs are written "
-        f"atomically. Defaults: references {', '.join(DEFAULT_REFERENCES)}; q2(0) = "
+        "then write report.pdf, metrics.json, metrics.csv and the traces under --out (locked for the run). A "
+        "reference that fails or diverges is marked in the report and the others complete; outputs are written "
+        "atomically, and not at all where every episode failed. A --reference that does not resolve is refused "
+        f"before any work. Defaults: references {', '.join(DEFAULT_REFERENCES)}; q2(0) = "
         f"{', '.join(f'{q:g}' for q in INITIAL_ANGLES)} rad; 15 s; passive swing axis; paper limits.")
     p.add_argument("--reference", action="append", metavar="NAME",
                    help="a registered name, module:Class or path/to/file.py:Class (repeatable; "
@@ -38,9 +47,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", type=path_arg("file path"), metavar="FILE",
                    help="also write the metrics list here (atomically)")
     p.add_argument("--sweep", type=path_arg("file path"), default=None, metavar="SWEEP.json",
-                   help="the robustness sweep whose scores join the comparison table (default: $WORKBENCH_SWEEP, "
-                   "else DIR/sweep/sweep.json, where `workbench sweep` writes; used when it ran the same horizon, "
-                   "shaping, limits and mode)")
+                   help="the robustness sweep whose scores join the comparison table; refused unless it ran the "
+                   "same horizon, shaping, limits, mode and model (default: $WORKBENCH_SWEEP, else "
+                   "DIR/sweep/sweep.json, where `workbench sweep` writes: used where it applies, else skipped with "
+                   "a warning)")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo filmstrip (and videos)")
     p.add_argument("--video", action="store_true", help="also write an MP4 per episode under DIR/videos/")
     p.add_argument("--full-traces", action="store_true",
@@ -66,6 +76,9 @@ def run(args: argparse.Namespace) -> int:
     from workbench.compare import DEFAULT_REFERENCES, CompareConfig, EpisodeInterrupted, compare, default_jobs
 
     base = scenario_from_args(args)  # validates --config and the options (ScenarioError: exit 2)
+    refuse_shared_paths({"--json": args.json}, {"--config": args.config, "--sweep": args.sweep,
+                                                **{f"--reference {spec}": reference_file(spec)
+                                                   for spec in args.reference or ()}})
     if args.q2_0:
         q2s = tuple(args.q2_0)
     elif _config_sets_q2(args.config):
@@ -75,18 +88,19 @@ def run(args: argparse.Namespace) -> int:
     config = CompareConfig(references=tuple(args.reference or DEFAULT_REFERENCES), q2_0=q2s, base=base,
                            jobs=args.jobs or default_jobs(), render=not args.no_render,
                            video=args.video and not args.no_render, episode_timeout_s=args.episode_timeout,
-                           full_traces=args.full_traces)
+                           full_traces=args.full_traces, references_given=args.reference is not None)
     try:
         result = compare(config, args.out, args.json, sweep=args.sweep)
     except EpisodeInterrupted as exc:
         sys.stderr.write(f"workbench compare: interrupted: {exc}; the previous outputs were left as they were\n")
         return 130
-    _summary(result, args.out)
+    _summary(result, args.out, args.json)
     return 0 if result.ok else 1
 
 
-def _summary(result: CompareResult, out: Path) -> None:
-    """The comparison on the terminal: one line per episode, the reasons, where the outputs went."""
+def _summary(result: CompareResult, out: Path, json_path: Path | None = None) -> None:
+    """The comparison on the terminal: one line per episode, the reasons, where the outputs went (or that
+    nothing was written)."""
     from workbench.report import fmt
 
     print(f"{'reference':<16} {'q2(0)':>6} {'status':<9} {'peak|q2|':>9} {f't({PAPER_AMPLITUDE:g})':>8} "
@@ -113,6 +127,10 @@ def _summary(result: CompareResult, out: Path) -> None:
         frames = f"MUJOCO_GL={rend.backend}" if rend.backend else "none (no trace to show)"
     if errors:
         frames += f"; render errors: {'; '.join(errors)}"
+    if not result.written:
+        print(f"wrote nothing: no episode gave a result (each failed, crashed or timed out: the reasons above); "
+              f"the previous outputs under {out}{' and --json' if json_path else ''} were left as they were")
+        return
     print(f"wrote {out / 'report.pdf'}, metrics.json, metrics.csv, traces/"
           f"{', videos/' if result.config.video else ''} (episodes {result.wall_s:.1f} s wall, "
           f"report {result.report_s:.1f} s; frames: {frames})")

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from workbench.cli.common import add_scenario_args, parse_options, path_arg, scenario_from_args
+from workbench.cli.common import (
+    add_scenario_args,
+    parse_options,
+    path_arg,
+    reference_file,
+    refuse_shared_paths,
+    scenario_from_args,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,8 +34,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from workbench import references as refmod
     from workbench.analysis.metrics import episode_metrics
+    from workbench.errors import UsageError
     from workbench.io import atomic_write_json, check_output_file, dumps
-    from workbench.sim.runner import Episode
+    from workbench.references.registry import instantiate
+    from workbench.sim.runner import Episode, reference_failure
+    from workbench.sim.trace import Trace
 
     if args.list:
         print("\n".join(refmod.available()))
@@ -36,14 +46,28 @@ def run(args: argparse.Namespace) -> int:
     # every input and output is checked before anything runs (a bad one: one line, exit 2)
     check_output_file(args.json, "--json")
     check_output_file(args.trace, "--trace")
+    refuse_shared_paths({"--json": args.json, "--trace": args.trace},
+                        {"--config": args.config, "--reference": reference_file(args.reference)})
     scenario = scenario_from_args(args)
-    ref = refmod.make(args.reference, **parse_options(args.ref_opt))
+    options = parse_options(args.ref_opt)
+    cls = refmod.resolve(args.reference)  # a name, module or file that does not resolve: one line, exit 2
     name = refmod.reference_name(args.reference)
-    episode = Episode(scenario)
-    trace = episode.run(ref, name)  # a reference that raises ends the episode: status failed, reason
+    ref, failure = None, ""
+    try:
+        ref = instantiate(args.reference, cls, options)
+    except UsageError:  # an option it refuses, a missing policy: bad input
+        raise
+    except Exception as exc:  # its constructor raised: the episode failed, as in compare
+        failure = reference_failure(exc, cls, name, "its constructor")
+    episode = Episode(scenario)  # the model is checked here (its structure, its home pose)
+    if ref is None:
+        trace = Trace.empty("failed", failure, {"reference": name, "scenario": scenario.to_dict()})
+    else:
+        trace = episode.run(ref, name)  # a reference that raises ends the episode: status failed, reason
     m = episode_metrics(trace, scenario, name, episode.plant.dt)
     t1, lim = m.task1, m.limits
-    print(f"{name}: status {m.status}{' (' + m.reason + ')' if m.reason else ''}")
+    under = "" if m.controller == "nominal" else f" (controller {m.controller})"
+    print(f"{name}{under}: status {m.status}{' (' + m.reason + ')' if m.reason else ''}")
     print(f"  peak |q2| {m.peak_q2_rad:.3f} rad, q2(end) {m.q2_at_end_rad:.3f} rad, "
           f"energy gain {m.energy_gain_J:.2f} J")
     print(f"  task 1: y_e max {t1.y_e_max_mm:.3g} mm, orientation max {t1.orientation_max_mrad:.3g} mrad, "

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from workbench.cli.common import finite_float, int_range, path_arg, scenario_from_args
+from workbench.cli.common import add_controller_arg, finite_float, int_range, path_arg, scenario_from_args
 from workbench.scenario import LIMIT_PROFILES, MODES
 
 if TYPE_CHECKING:
     from workbench.sweep.results import SweepResult
+    from workbench.worker import WorkerProcess
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,6 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reference", action="append", metavar="NAME",
                    help="a registered name, module:Class or path/to/file.py:Class (repeatable; default "
                    f"{' '.join(DEFAULT_REFERENCES)}: those that cannot be constructed are skipped with a warning)")
+    add_controller_arg(p, repeatable=True)
     p.add_argument("--family", action="append", metavar="NAME", choices=list(FAMILIES),
                    help="a perturbation family (repeatable; default all)")
     p.add_argument("--levels", action="append", metavar="FAMILY=L1,L2,...",
@@ -62,6 +65,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--connect-timeout", type=finite_float(0.1, 3600, "s"), default=DEFAULT_CONNECT_TIMEOUT_S,
                    metavar="S", help=f"how long to wait for --scheduler and its first worker (default "
                    f"{DEFAULT_CONNECT_TIMEOUT_S:g} s)")
+    p.add_argument("--episode-timeout", type=finite_float(0.1, 1e6, "s", allow_inf=True), metavar="S",
+                   help="wall-clock limit of one episode; past it its process is stopped and the episode marked "
+                   "timeout (default, as workbench compare: 120 s + 10 x the duration; inf: none)")
     p.add_argument("--no-cache", action="store_true",
                    help="run every episode again (the results still go to the cache)")
     p.add_argument("--cache-dir", type=path_arg("folder path"), metavar="DIR",
@@ -70,38 +76,73 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The command: check everything given, plan, lock the folders it writes, run, write; the exit code.
+
+    0: every reference ran; 1: one failed (:meth:`~workbench.sweep.results.SweepResult.not_ok`: one
+    line each on stderr; the outputs are still written); 2: bad input or a folder in use; 130: interrupted.
+    """
     from workbench.sweep.families import family_table
 
     if args.list:
         print(family_table())
         return 0
+    from workbench.sweep.server import host_process
+
+    with host_process() as host:  # started first: it imports while this process checks and plans
+        host.start()
+        return _run(args, host)
+
+
+def _run(args: argparse.Namespace, host: WorkerProcess) -> int:
+    from workbench.lock import FolderLock
     from workbench.sweep.config import DEFAULT_SEEDS, SweepConfig, default_workers, parse_seeds
     from workbench.sweep.families import FAMILIES, parse_levels_option
     from workbench.sweep.outputs import check_outputs, write_outputs
-    from workbench.sweep.run import SweepInterrupted, check_address, default_cache_dir, sweep
+    from workbench.sweep.run import SweepInterrupted, check_address, default_cache_dir, probe_scheduler, sweep
 
-    out, json_path = check_outputs(args.out, args.json)
-    if args.scheduler is not None:
-        check_address(args.scheduler)
+    out, json_path = check_outputs(args.out, args.json, args.cache_dir)
+    if args.scheduler is not None:  # it must answer as a Dask scheduler within --connect-timeout, before any work
+        probe_scheduler(check_address(args.scheduler), args.connect_timeout)
     levels = parse_levels_option(args.levels)
     families = tuple(args.family) if args.family else tuple(FAMILIES)
     base = scenario_from_args(args)
-    config = SweepConfig(references=tuple(args.reference) if args.reference else None, families=families,
-                         levels=levels, seeds=parse_seeds(args.seeds) if args.seeds else DEFAULT_SEEDS, base=base,
-                         success_fraction=args.success_fraction, scheduler=args.scheduler,
+    controllers = tuple(args.controller) if args.controller else (base.controller,)
+    base = base.replace(controller="nominal")  # each episode gets its controller from the plan
+    config = SweepConfig(references=tuple(args.reference) if args.reference else None, controllers=controllers,
+                         families=families,
+                         levels=levels, seeds=parse_seeds(args.seeds) if args.seeds is not None else DEFAULT_SEEDS,
+                         base=base, success_fraction=args.success_fraction, scheduler=args.scheduler,
                          workers=args.workers or default_workers(), cache=not args.no_cache,
-                         connect_timeout_s=args.connect_timeout)
-    cache_dir = args.cache_dir or default_cache_dir(out)
-    try:
-        result = sweep(config, cache_dir)
-    except SweepInterrupted as exc:
-        sys.stderr.write(f"workbench sweep: interrupted: {exc}\n")
-        return 130
-    written = write_outputs(result, Path(out), json_path)
+                         connect_timeout_s=args.connect_timeout, episode_timeout_s=args.episode_timeout)
+    cache_dir = Path(args.cache_dir) if args.cache_dir else default_cache_dir(out)
+    # the folders the run writes, each locked for the whole run (a second run on one is refused, exit 2):
+    # one that exists now at once, the others (made by the lock) once the references and keys are known,
+    # so that bad input leaves no folder behind.  The cache is locked in its own right even inside --out:
+    # another run may name it as its --cache-dir beside another --out
+    locks = [(out, "--out"), (cache_dir, "--cache-dir")]
+    with contextlib.ExitStack() as held:
+        taken: set[str] = set()
+
+        def take(existing_only: bool) -> None:
+            for folder, option in locks:
+                if option not in taken and (not existing_only or Path(folder).is_dir()):
+                    held.enter_context(FolderLock(folder, option))
+                    taken.add(option)
+
+        take(existing_only=True)
+        try:
+            result = sweep(config, cache_dir, out=out, on_planned=lambda: take(existing_only=False), host=host)
+        except SweepInterrupted as exc:
+            sys.stderr.write(f"workbench sweep: interrupted: {exc}\n")
+            return 130
+        written = write_outputs(result, Path(out), json_path)
     _summary(result)
     print(f"wrote {', '.join(str(p) for p in written)} ({result.computed} episodes run, {result.cached} cached, "
           f"{result.wall_s:.1f} s)")
-    return 0
+    failed = result.not_ok()
+    for name, why in failed.items():
+        sys.stderr.write(f"workbench sweep: not ok: {name}: {why}\n")
+    return 1 if failed else 0
 
 
 def _summary(result: SweepResult) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from workbench.cli.common import finite_float, path_arg, seed_int
+from workbench.cli.common import add_controller_arg, finite_float, path_arg, seed_int
 
 
 class _Tolerance(argparse.Action):
@@ -41,6 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the random state for the invariants (default 0)")
     p.add_argument("--tolerance", type=finite_float(1e-9, 1.0, "(relative)"), default=None, action=_Tolerance,
                    metavar="REL")
+    add_controller_arg(p)
     p.set_defaults(func=run)
 
 
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from workbench.io import atomic_write_json, check_output_file, dumps
 
     check_output_file(args.json, "--json")  # before anything runs (one line, exit 2)
-    result = validate(seed=args.seed, tolerance=args.tolerance)
+    result = validate(seed=args.seed, tolerance=args.tolerance, controller=args.controller or "nominal")
     dec, doc = result["decoupling"], result["documented"]
     n = len(doc["values"])
     if doc["ok"]:
@@ -67,10 +68,17 @@ def run(args: argparse.Namespace) -> int:
     print(f"invariants: Lambda off-diagonal {result['lambda_offdiag_rel']:.1e}, "
           f"skew {result['skew_residual']:.1e}, "
           f"mu antisymmetry {result['mu_antisym_residual']:.1e}, qdot.tau_u {result['tau_u_power_residual']:.1e}")
-    print(f"decoupling: with projection {dec['with_projection_y_e_max_mm']:.3g} mm / "
+    print(f"decoupling ({result['controller']} controller): "
+          f"with projection {dec['with_projection_y_e_max_mm']:.3g} mm / "
           f"{dec['with_projection_orientation_max_mrad']:.3g} mrad; "
           f"without {dec['without_projection_y_e_max_mm']:.3g} mm"
           f" / {dec['without_projection_orientation_max_mrad']:.3g} mrad; ratio {dec['ratio']:.0f}")
+    obs = result.get("observer")
+    if obs is not None:
+        for label, text in (("constant_force", "a constant generalized force"), ("payload", "a 0.2 kg payload")):
+            c = obs[label]
+            print(f"observer ({result['controller']}): {text} estimated within {100 * c['relative_error']:.3g} % "
+                  f"after {obs['duration_s']:g} s ({'ok' if c['ok'] else 'NOT within 5 %'})")
     if args.json:
         atomic_write_json(args.json, result)
     else:
@@ -78,5 +86,9 @@ def run(args: argparse.Namespace) -> int:
     if not doc["ok"]:
         print(f"validate: the model's physical values are not the documented ones ({len(doc['mismatches'])} "
               "mismatches, above); exit code 1")
+        return 1
+    if obs is not None and not obs["ok"]:
+        print("validate: the disturbance observer's estimate is not within 5 % of the injected disturbance; "
+              "exit code 1")
         return 1
     return 0

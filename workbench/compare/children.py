@@ -98,7 +98,12 @@ def run_episode(spec: str, name: str, scenario: dict[str, Any], trace_path: str,
         from workbench.sim.runner import Episode
 
         sc = Scenario(**scenario)
-        ref = fresh_reference(spec, made)
+        try:
+            ref = fresh_reference(spec, made)
+        except Exception as exc:  # its constructor raised: where, in the reference's own file
+            why = construction_failure(exc, spec, name)
+            _write_result(result_path, {"ok": False, "status": "failed", "reason": why})
+            return
         episode = Episode(sc)
         kw: dict[str, Any] = {}
         if progress is not None and "progress" in inspect.signature(episode.run).parameters:
@@ -106,11 +111,31 @@ def run_episode(spec: str, name: str, scenario: dict[str, Any], trace_path: str,
                 progress[slot] = frac
             kw["progress"] = report
         trace = episode.run(ref, name, **kw)
+        if not len(trace.t):  # it ended before its first step (the reference raised at once): no trace, no numbers
+            _write_result(result_path, {"ok": False, "status": trace.status, "reason": trace.reason})
+            return
         metrics = episode_metrics(trace, sc, name, episode.plant.dt, amplitude=PAPER_AMPLITUDE)
         trace.save(trace_path, compact=not full_trace)
         _write_result(result_path, {"ok": True, "metrics": metrics.to_dict()})
     except Exception as exc:  # the reference may fail in any way: record it, let the others run
         _write_result(result_path, {"ok": False, "status": "failed", "reason": one_line(exc)})
+
+
+def construction_failure(exc: BaseException, spec: str, name: str) -> str:
+    """One line for a reference whose construction raised: the registry's own message where it refused
+    (a :class:`~workbench.errors.UsageError`), else the exception with the line of the reference's file
+    (:func:`~workbench.sim.runner.reference_failure`)."""
+    from workbench.errors import UsageError
+    from workbench.references.registry import resolve
+    from workbench.sim.runner import reference_failure
+
+    if isinstance(exc, UsageError):
+        return " ".join(str(exc).split())
+    try:
+        cls = resolve(spec)
+    except Exception:  # not even its class: the exception where it was raised
+        return one_line(exc)
+    return reference_failure(exc, cls, name, "its constructor")
 
 
 #: in ``made``: a reference that cannot be deep-copied (it is constructed for each episode)

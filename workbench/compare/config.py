@@ -45,6 +45,9 @@ class CompareConfig:
     episode_timeout_s: float | None = None
     #: traces in float64 (``Trace.save``'s full layout) instead of the compact float32 one the report needs
     full_traces: bool = False
+    #: the references were named by the user (``--reference``): one that does not resolve is refused before
+    #: any work (one line, exit 2); ``False`` (the defaults): it is marked failed and the others run
+    references_given: bool = True
 
     def __post_init__(self) -> None:
         if not self.references:

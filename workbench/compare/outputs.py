@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 import shutil
@@ -21,7 +22,7 @@ import signal
 import socket
 import tempfile
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,8 @@ def check_outputs(out: str | Path, json_path: str | Path | None) -> tuple[Path, 
     ``--json`` may not lie inside a piece of the output set (``out/traces/...``, ``out/report.pdf``):
     the install would replace it.  ``out/metrics.json`` itself is allowed (the same content).
     """
+    from workbench.lock import LOCK_FILE
+
     out_p = check_output_dir(out, "--out")
     json_p = check_output_file(json_path, "--json")
     if json_p is not None:
@@ -74,7 +77,19 @@ def check_outputs(out: str | Path, json_path: str | Path | None) -> tuple[Path, 
         if rel is not None and rel.parts and rel.parts[0] in OUTPUT_SET and rel != Path("metrics.json"):
             raise UsageError(f"--json {str(json_path)!r} lies in {rel.parts[0]} under --out {str(out)!r}, "
                              "which every run replaces: give a path outside the output set")
+        if rel is not None and rel.parts and (rel.parts[0] == LOCK_FILE or rel.parts[0].startswith(STAGING_PREFIX)):
+            what = "the folder's lock file" if rel.parts[0] == LOCK_FILE else "a run's staging folder"
+            raise UsageError(f"--json {str(json_path)!r} is {what} under --out {str(out)!r}: give another path")
     return out_p, json_p
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether two paths name one file: the same resolved path, or (both existing) the same inode."""
+    a, b = Path(a), Path(b)
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
 
 
 def sanitise(obj: Any) -> Any:
@@ -126,30 +141,134 @@ ROBUSTNESS_KEY = "robustness_score"
 SWEEP_ENV = "WORKBENCH_SWEEP"
 
 
+#: where the sweep a comparison reads came from: the option, the environment, or beside ``--out``
+SWEEP_GIVEN, SWEEP_FROM_ENV, SWEEP_BESIDE_OUT = "--sweep", f"${SWEEP_ENV}", "beside --out"
+
+
+def sweep_source(out: str | Path, sweep: str | Path | None = None) -> tuple[Path, str]:
+    """The sweep result a comparison written to ``out`` reads, and where that came from: ``sweep``
+    (:data:`SWEEP_GIVEN`), else ``$WORKBENCH_SWEEP`` (:data:`SWEEP_FROM_ENV`), else
+    ``out/sweep/sweep.json`` (:data:`SWEEP_BESIDE_OUT`: ``workbench sweep``'s default beside
+    ``workbench compare``'s).  The path may not exist."""
+    if sweep is not None:
+        return Path(sweep), SWEEP_GIVEN
+    env = os.environ.get(SWEEP_ENV)
+    if env:
+        return Path(env), SWEEP_FROM_ENV
+    return Path(out) / "sweep" / "sweep.json", SWEEP_BESIDE_OUT
+
+
 def find_sweep(out: str | Path, sweep: str | Path | None = None) -> Path | None:
-    """The sweep result a comparison written to ``out`` reads: ``sweep``, else ``$WORKBENCH_SWEEP``, else
-    ``out/sweep/sweep.json`` (``workbench sweep``'s default beside ``workbench compare``'s); ``None`` if absent."""
-    given = sweep if sweep is not None else os.environ.get(SWEEP_ENV) or None
-    path = Path(given) if given is not None else Path(out) / "sweep" / "sweep.json"
+    """The sweep result :func:`sweep_source` names, where it is a file; ``None`` if absent."""
+    path, _ = sweep_source(out, sweep)
     return path if path.is_file() else None
 
 
-def robustness_scores(out: str | Path, base: Scenario, sweep: str | Path | None = None) -> dict[str, float] | None:
-    """``{reference: robustness score}`` of the sweep found by :func:`find_sweep`, where it applies to ``base``.
+class SweepUnusable(ValueError):
+    """A sweep result that cannot be read, or does not apply to the comparison (the message says why)."""
 
-    ``None`` when there is no sweep result, it cannot be read, or it ran with another horizon,
-    shaping, limits or mode than the comparison's base scenario (``RobustnessScores.applies_to``).
+
+def read_sweep_scores(path: str | Path, base: Scenario) -> dict[str, float]:
+    """``{reference: robustness score}`` of the sweep result at ``path``, where it applies to ``base``.
+
+    :class:`SweepUnusable` (why, in words) where ``path`` is missing or a folder, is not a sweep
+    result (``workbench sweep``'s ``sweep.json``), ran another horizon, shaping, limits, mode or
+    platform wrench (:data:`~workbench.sweep.results.COMPATIBLE_KEYS`) or another model (its
+    ``model_sha256``), or holds a score that is not a number in [0, 1].
     """
-    from workbench.sweep.results import load_scores
+    from workbench.sweep.cache import model_digest
+    from workbench.sweep.results import COMPATIBLE_KEYS, SWEEP_FORMAT
 
-    path = find_sweep(out, sweep)
-    if path is None:
-        return None
+    path = Path(path)
+    if path.is_dir():
+        raise SweepUnusable("is a folder: expected the sweep.json that `workbench sweep` writes")
+    if not path.exists():
+        raise SweepUnusable("does not exist")
     try:
-        found = load_scores(path)
-    except (OSError, ValueError):
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise SweepUnusable(f"cannot be read: {os_reason(exc)}") from None
+    except ValueError:  # not JSON, not text
+        raise SweepUnusable("is not JSON: expected the sweep.json that `workbench sweep` writes") from None
+    if not isinstance(data, dict) or data.get("format") != SWEEP_FORMAT:
+        raise SweepUnusable(f"is not a sweep result (no format {SWEEP_FORMAT!r}): expected the sweep.json that "
+                            "`workbench sweep` writes")
+    settings = data.get("settings")
+    theirs = settings.get("base_scenario") if isinstance(settings, dict) else None
+    scores = data.get("scores")
+    if not isinstance(theirs, dict) or not isinstance(scores, dict):
+        raise SweepUnusable("is not a complete sweep result (its settings.base_scenario or scores are missing)")
+    mine = base.to_dict()
+    differ = [f"{k} = {theirs[k]!r} (this comparison: {mine[k]!r})" for k in COMPATIBLE_KEYS
+              if k in theirs and k in mine and sanitise(theirs[k]) != sanitise(mine[k])]
+    if differ:
+        raise SweepUnusable(f"ran another scenario: {'; '.join(differ)}")
+    digest = settings.get("model_sha256")
+    if digest is not None:
+        from workbench.paths import default_model_path
+
+        try:
+            now = model_digest()
+        except OSError:  # the model itself is checked (one line) when the episodes load it
+            now = None
+        if now is not None and digest != now:
+            raise SweepUnusable(f"ran another model (its model_sha256 {str(digest)[:12]}... is not that of "
+                                f"{default_model_path()}, {now[:12]}...)")
+    out: dict[str, float] = {}
+    for ref, v in scores.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
+            raise SweepUnusable(f"gives reference {str(ref)!r} the score {v!r}: a robustness score is a number "
+                                "in [0, 1]")
+        out[str(ref)] = float(v)
+    return out
+
+
+def load_robustness(out: str | Path, base: Scenario, sweep: str | Path | None = None,
+                    warn: Callable[[str], None] | None = None) -> tuple[Path | None, dict[str, float] | None]:
+    """The sweep a comparison reads (:func:`sweep_source`) and its scores, where they apply to ``base``.
+
+    An explicit ``sweep`` that cannot be used is refused (one-line :class:`~workbench.errors.UsageError`
+    naming it and why, exit code 2).  One found by the implicit lookup (``$WORKBENCH_SWEEP``, or
+    ``out/sweep/sweep.json``) that cannot be used is skipped with a one-line ``warn`` saying why
+    (a missing ``out/sweep/sweep.json`` silently: no sweep has run).  Returns ``(path, scores)``:
+    ``path`` the file found (``None`` if there is none), ``scores`` ``None`` where none apply.
+    """
+    path, origin = sweep_source(out, sweep)
+    if origin == SWEEP_BESIDE_OUT and not path.exists():
+        return None, None
+    try:
+        return path, read_sweep_scores(path, base)
+    except SweepUnusable as exc:
+        if origin == SWEEP_GIVEN:
+            raise UsageError(f"--sweep {str(path)!r} {exc}") from None
+        if warn is not None:
+            where = f"{SWEEP_ENV}={str(path)!r}" if origin == SWEEP_FROM_ENV else f"{str(path)!r} ({origin})"
+            warn(f"the sweep {where} {exc}; its robustness scores are not used")
+        return (path if path.exists() else None), None
+
+
+def robustness_scores(out: str | Path, base: Scenario, sweep: str | Path | None = None,
+                      warn: Callable[[str], None] | None = None) -> dict[str, float] | None:
+    """``{reference: robustness score}`` of the sweep :func:`load_robustness` finds, where it applies to ``base``.
+
+    ``None`` when there is no sweep result or the one found implicitly cannot be used (``warn``
+    says why); an explicit ``sweep`` that cannot be used is a :class:`~workbench.errors.UsageError`.
+    """
+    return load_robustness(out, base, sweep, warn)[1]
+
+
+def for_controller(robustness: Mapping[str, float] | None, controller: str) -> dict[str, float] | None:
+    """A sweep's scores of the references under ``controller``, by reference name.
+
+    A sweep names a reference under a variant other than ``nominal`` ``NAME@VARIANT``
+    (:func:`workbench.sweep.run.under_controllers`).
+    """
+    if robustness is None:
         return None
-    return dict(found.scores) if found.applies_to(base.to_dict()) else None
+    if controller == "nominal":
+        return {k: v for k, v in robustness.items() if "@" not in k}
+    tail = f"@{controller}"
+    return {k[:-len(tail)]: v for k, v in robustness.items() if k.endswith(tail)}
 
 
 def with_robustness(records: list[dict[str, Any]], robustness: Mapping[str, float] | None) -> list[dict[str, Any]]:

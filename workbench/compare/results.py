@@ -128,6 +128,11 @@ class EpisodeOutcome:
         return self._trace
 
 
+#: the statuses of an episode that gave no result of its own: the reference raised, its process died, it ran out of
+#: time (or it never ran).  A comparison whose every episode ends so writes nothing (:attr:`CompareResult.written`).
+NO_RESULT_STATUSES = ("failed", "crashed", "timeout", "not run")
+
+
 @dataclass
 class CompareResult:
     """Everything the report and the JSON/CSV are made of."""
@@ -143,6 +148,8 @@ class CompareResult:
     report_s: float = 0.0
     #: each reference's robustness score from a sweep that applies to this comparison (``None``: no sweep)
     robustness: dict[str, float] | None = None
+    #: whether the outputs were installed: not where every episode failed (:attr:`any_result`), the previous kept
+    written: bool = True
 
     def metrics(self) -> list[EpisodeMetrics]:
         """The per-episode metrics, in reference-then-scenario order."""
@@ -169,3 +176,9 @@ class CompareResult:
     @property
     def ok(self) -> bool:
         return all(e.status == "ok" for e in self.episodes)
+
+    @property
+    def any_result(self) -> bool:
+        """Whether some episode gave a result: ``ok``, or ran until the plant diverged or turned singular
+        (not every one failed, crashed or timed out: :data:`NO_RESULT_STATUSES`)."""
+        return any(e.status not in NO_RESULT_STATUSES for e in self.episodes)

@@ -42,10 +42,12 @@ def capture_settings(base: Scenario) -> RunSettings:
               torque_limit=tuple(float(v) for v in plant.torque_limit),
               speed_limit=tuple(float(v) for v in plant.speed_limit))
     try:
-        ctrl = make_controller(plant, mode=base.mode)
+        ctrl = make_controller(plant, mode=base.mode, name=base.controller)
     except Exception as exc:  # the episodes report their own failure; the settings say what was loaded
         return RunSettings(**kw, error=f"controller: {_one_line(exc)}")
     g = ctrl.gains
-    return RunSettings(**kw, controller=type(ctrl).__name__, mode=ctrl.mode,
+    gain = getattr(getattr(ctrl, "inner", ctrl), "observer_gain", 0.0)
+    what = f"{base.controller} ({type(ctrl).__name__}{f', observer K_O {gain:g} rad/s' if gain else ''})"
+    return RunSettings(**kw, controller=what, mode=ctrl.mode,
                        gains=GainSettings(float(g.omega1), float(g.omega2), float(g.zeta)),
                        cond_limit=float(ctrl.cond_limit))

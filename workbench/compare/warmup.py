@@ -125,8 +125,12 @@ def _compile(base: Scenario) -> None:
 def warm_up(base: Scenario, stream: TextIO | None = None, notice_after_s: float = NOTICE_AFTER_S) -> None:
     """Run a few closed-loop steps here; one line on ``stream`` (stderr) if that takes long (a cold cache).
 
-    A failure is ignored: every episode meets it again and reports it as its own status.
+    A failure is ignored: every episode meets it again and reports it as its own status; except bad
+    input (a :class:`~workbench.errors.UsageError`: a model file that is missing, malformed or whose
+    home pose is singular), which every episode would meet alike: it is raised, before any episode runs.
     """
+    from workbench.errors import UsageError
+
     out = sys.stderr if stream is None else stream
 
     def notice() -> None:
@@ -138,7 +142,9 @@ def warm_up(base: Scenario, stream: TextIO | None = None, notice_after_s: float 
     timer.start()
     try:
         _compile(base)
-    except Exception:  # the episodes report it (a missing model, a broken controller)
+    except UsageError:  # the model (or a scenario setting) is bad input: refused, one line
+        raise
+    except Exception:  # the episodes report it (a broken controller)
         pass
     finally:
         timer.cancel()

@@ -208,6 +208,9 @@ class FastHierarchicalController:
         state["_views"], state["_call"] = None, _NO_CALL
         return state
 
+    #: the per-step kernel (a variant's may run more after it: :mod:`workbench.control.robust`)
+    _kernel = staticmethod(control)
+
     # ------------------------------------------------------------ settings (held by the clear controller)
     mode = _setting("mode")
     projection = _setting("projection")
@@ -285,14 +288,14 @@ class FastHierarchicalController:
             views = self._views = _DataViews(d)
         args = (*views.args, q, qd, qdd, *self._state)
         if _fingerprint is None:
-            return control, args
+            return self._kernel, args
         try:  # the views' and the controller's own arrays keep their types: the others name the entry
             key = (_fingerprint(q), _fingerprint(qd), _fingerprint(qdd), _fingerprint(out), _fingerprint(ctrl))
         except ValueError:  # not arrays (no fingerprint): the dispatcher converts or refuses them
-            return control, args
+            return self._kernel, args
         fn = views.entries.get(key)
         if fn is None:
-            fn = views.entries[key] = entry_point(control, (*args, out, ctrl))
+            fn = views.entries[key] = entry_point(self._kernel, (*args, out, ctrl))
         return fn, args
 
     def settle(self, status: int, out: np.ndarray, ctrl: np.ndarray) -> float:

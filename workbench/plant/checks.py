@@ -29,6 +29,10 @@ ACTUATORS = (*PLATFORM_ACTUATORS, *ARM_MOTORS)
 PLATFORM_SITE = "platform_site"
 EE_SITE = "end_effector"
 HOME_KEY = "home"
+#: the joints that hold task 1's y and orientation while an initial state is built (0-based: q3, q8,
+#: q9, q10; :func:`~workbench.plant.equilibrium.consistent_configuration`); here, below the plant, so
+#: that the model's check can use them
+FREE_JOINTS = (2, 7, 8, 9)
 
 
 def _name(m: mujoco.MjModel, kind: mujoco.mjtObj, i: int) -> str:
@@ -40,7 +44,7 @@ def _vec(v: np.ndarray) -> str:
 
 
 def check_model(m: mujoco.MjModel, source: str, torque_limit: np.ndarray,
-                platform_limits: tuple[float, float, float]) -> None:
+                platform_limits: tuple[float, float, float], scratch: mujoco.MjData | None = None) -> None:
     """Refuse (one-line :class:`UsageError`) a model the workbench cannot drive as the SAM plant.
 
     Joints ``q1..q10`` (hinges, in order, about z, y, x at the suspension point and their
@@ -49,7 +53,9 @@ def check_model(m: mujoco.MjModel, source: str, torque_limit: np.ndarray,
     ``F_x, F_y, tau_z`` (site transmission on ``platform_site``, their gears) and ``m4..m10``
     (each on its joint, gear 1), all plain force actuators with a force limit (the arm's at
     ``torque_limit``; the platform's, ``platform_limits`` = |F_x|, |F_y|, |tau_z|, are the
-    scenario's and replace the model's) and no control range narrower than it; the ``home`` keyframe.
+    scenario's and replace the model's) and no control range narrower than it; the ``home`` keyframe,
+    finite and not singular for task 1 (:func:`home_singularity`; ``scratch``: an ``MjData`` of ``m``
+    it may use, else one is made).
     """
 
     def bad(what: str) -> None:
@@ -155,7 +161,52 @@ def check_model(m: mujoco.MjModel, source: str, torque_limit: np.ndarray,
     home = m.key(HOME_KEY).qpos
     if not np.all(np.isfinite(home)):
         bad(f"keyframe {HOME_KEY!r} has non-finite qpos {_vec(home)}")
+    why = home_singularity(m, home, scratch)
+    if why:
+        bad(f"its home pose (keyframe {HOME_KEY!r}, qpos {_vec(home)}) is singular for task 1: {why}; "
+            "choose a home pose away from the singularity (e.g. the wrist bent, q8 = q9 = pi/2, as models/sam.xml)")
 
 
-__all__ = ["check_model", "JOINT_AXES", "PLATFORM_ACTUATORS", "ARM_MOTORS", "ACTUATORS", "PLATFORM_SITE",
+#: a Jacobian whose smallest singular value is below this fraction of its largest counts as singular
+SINGULAR_RTOL = 1e-9
+
+
+def _rank(J: np.ndarray) -> int:
+    s = np.linalg.svd(J, compute_uv=False)
+    return int(np.sum(s > SINGULAR_RTOL * s[0])) if s.size and s[0] > 0 else 0
+
+
+def home_singularity(m: mujoco.MjModel, home: np.ndarray, d: mujoco.MjData | None = None) -> str:
+    """Why task 1 cannot be held at the ``home`` configuration, in words ('' where it can).
+
+    The task-1 Jacobian (rows ``y_e``, the end-effector's angular velocity, ``q1``; as
+    :meth:`~workbench.plant.tasks.Task1.jacobian`) must have full row rank there (the
+    controller's first priority), and its ``y_e`` and orientation rows must be full rank in the
+    joints that hold task 1 while an episode's initial state is built
+    (:data:`FREE_JOINTS`: ``q3, q8, q9, q10``).  An arm stretched
+    straight, or a wrist whose axes line up, loses a direction: the initial state and the
+    controller would divide by zero.  ``d``: scratch data of ``m`` to compute in (its positions are overwritten).
+    """
+    d = mujoco.MjData(m) if d is None else d
+    d.qpos[:] = home
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jp, jr, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, EE_SITE))
+    J = np.zeros((5, m.nv))
+    J[0], J[1:4], J[4, 0] = jp[1], jr, 1.0
+    rank = _rank(J)
+    if rank < 5:
+        return f"the task-1 Jacobian (y_e, orientation, q1) has rank {rank} of 5 there"
+    free = J[:4][:, list(FREE_JOINTS)]
+    rank = _rank(free)
+    if rank < 4:
+        joints = ", ".join(f"q{j + 1}" for j in FREE_JOINTS)
+        return (f"the joints {joints}, which hold the end-effector's y and orientation as the swing starts, "
+                f"reach rank {rank} of 4 there")
+    return ""
+
+
+__all__ = ["check_model", "home_singularity", "FREE_JOINTS", "SINGULAR_RTOL",
+           "JOINT_AXES", "PLATFORM_ACTUATORS", "ARM_MOTORS", "ACTUATORS", "PLATFORM_SITE",
            "EE_SITE", "HOME_KEY"]

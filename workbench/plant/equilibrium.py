@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workbench.plant.model import NV, Q2, Q3, Q8, Q9, Q10, Plant
+from workbench.plant.checks import FREE_JOINTS
+from workbench.plant.model import NV, Q2, Plant
 from workbench.plant.tasks import Task1
 
-FREE_JOINTS = (Q3, Q8, Q9, Q10)
 _EPS = float(np.finfo(float).eps)
 
 

@@ -56,10 +56,10 @@ class Plant:
 
         m = self.model
         lim = self.platform_limits
-        check_model(m, str(self.path) if self.path else "(built in memory)", KINOVA_TORQUE_LIMIT,
-                    (lim.force_N, lim.force_N, lim.torque_Nm))
         self.data = mujoco.MjData(m)
-        self.scratch = mujoco.MjData(m)
+        self.scratch = mujoco.MjData(m)  # the check's home pose is computed in it (every query sets its own state)
+        check_model(m, str(self.path) if self.path else "(built in memory)", KINOVA_TORQUE_LIMIT,
+                    (lim.force_N, lim.force_N, lim.torque_Nm), self.scratch)
         self.ee_site = m.site("end_effector").id
         self.ee_body = int(m.site_bodyid[self.ee_site])
         self.platform_site = m.site("platform_site").id

@@ -384,6 +384,9 @@ class NominalModelController:
     Everything else is the wrapped controller's.
     """
 
+    #: no compiled step of its own: the closed loop calls :meth:`compute_ctrl` (which copies the state first)
+    kernel_call = None
+
     def __init__(self, controller: Any, sensor: Sensor | None = None) -> None:
         self.inner = controller
         self.sensor = sensor

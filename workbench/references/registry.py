@@ -32,11 +32,24 @@ def available() -> list[str]:
     return sorted(names)
 
 
+def allowed_text() -> str:
+    """What ``--reference`` takes, in words: the registered names, ``module:Class`` or ``file.py:Class``."""
+    return f"{', '.join(available())}, module:Class or file.py:Class"
+
+
+def _classes_in(module: Any) -> str:
+    names = sorted(n for n, v in vars(module).items() if inspect.isclass(v) and not n.startswith("_")
+                   and getattr(v, "__module__", None) == module.__name__)
+    return f"its classes are {', '.join(names)}" if names else "it defines no class"
+
+
 def _load_file_class(spec: str) -> type:
     path_str, _, cls_name = spec.rpartition(":")
     path = Path(path_str)
     if not path.is_file():
-        raise ReferenceProtocolError(f"reference file {path_str!r} does not exist")
+        what = "is a folder" if path.is_dir() else "does not exist"
+        raise ReferenceProtocolError(f"reference file {path_str!r} {what} (in {spec!r}): allowed are "
+                                     f"{allowed_text()}")
     mod_name = f"workbench_user_{path.stem}_{abs(hash(str(path.resolve())))}"
     module_spec = importlib.util.spec_from_file_location(mod_name, path)
     if module_spec is None or module_spec.loader is None:
@@ -48,7 +61,7 @@ def _load_file_class(spec: str) -> type:
     except Exception as exc:  # a student's file may fail in any way; say which
         raise ReferenceProtocolError(f"reference file {path_str!r} failed to import: {exc!r}") from None
     if not hasattr(module, cls_name):
-        raise ReferenceProtocolError(f"reference file {path_str!r} has no class {cls_name!r}")
+        raise ReferenceProtocolError(f"reference file {path_str!r} has no class {cls_name!r}: {_classes_in(module)}")
     return getattr(module, cls_name)
 
 
@@ -57,9 +70,13 @@ def _load_module_class(spec: str) -> type:
     try:
         module = importlib.import_module(mod_name)
     except ImportError as exc:
-        raise ReferenceProtocolError(f"reference module {mod_name!r} cannot be imported: {exc}") from None
+        missing = isinstance(exc, ModuleNotFoundError) and exc.name is not None and \
+            (mod_name == exc.name or mod_name.startswith(exc.name + "."))
+        hint = f" (in {spec!r}): allowed are {allowed_text()}" if missing else ""
+        raise ReferenceProtocolError(f"reference module {mod_name!r} cannot be imported: "
+                                     f"{' '.join(str(exc).split())}{hint}") from None
     if not hasattr(module, cls_name):
-        raise ReferenceProtocolError(f"reference module {mod_name!r} has no class {cls_name!r}")
+        raise ReferenceProtocolError(f"reference module {mod_name!r} has no class {cls_name!r}: {_classes_in(module)}")
     return getattr(module, cls_name)
 
 
@@ -78,11 +95,32 @@ def resolve(spec: str) -> type:
         if path_part.endswith(".py") or "/" in path_part or "\\" in path_part:
             return _load_file_class(spec)
         return _load_module_class(spec)
-    names = available()
-    close = difflib.get_close_matches(spec, names, n=1, cutoff=0.6)
+    close = difflib.get_close_matches(spec, available(), n=1, cutoff=0.6)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    raise ReferenceProtocolError(
-        f"unknown reference {spec!r}{hint}: allowed are {', '.join(names)}, module:Class or file.py:Class")
+    raise ReferenceProtocolError(f"unknown reference {spec!r}{hint}: allowed are {allowed_text()}")
+
+
+def check_resolvable(spec: str) -> None:
+    """Refuse, cheaply and before any work, a spec that cannot resolve: an unknown name, a missing
+    reference file, a module that does not exist (:class:`ReferenceProtocolError`, the message
+    :func:`resolve` gives).  Nothing is imported or executed; :func:`resolve` finds what is left
+    (a missing class, a file that fails to import)."""
+    if spec in BUILTINS or spec in {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)}:
+        return
+    if ":" not in spec:
+        resolve(spec)  # raises: unknown name
+    path_part = spec.rpartition(":")[0]
+    if path_part.endswith(".py") or "/" in path_part or "\\" in path_part:
+        if not Path(path_part).is_file():
+            _load_file_class(spec)  # raises: no such file
+        return
+    mod_name = spec.partition(":")[0]
+    try:
+        found = importlib.util.find_spec(mod_name) is not None
+    except (ImportError, ValueError):  # a parent package that does not exist, an empty name
+        found = False
+    if not found:
+        _load_module_class(spec)  # raises: cannot be imported
 
 
 
@@ -117,7 +155,12 @@ def make(spec: str | Any, **options: Any) -> Any:
     if not isinstance(spec, str):
         check_protocol(spec, type(spec).__name__)
         return spec
-    cls = resolve(spec)
+    return instantiate(spec, resolve(spec), options)
+
+
+def instantiate(spec: str, cls: Any, options: dict[str, Any] | None = None) -> Any:
+    """:func:`make` of a class already resolved from ``spec`` (its file or module is not loaded again)."""
+    options = dict(options or {})
     if not inspect.isclass(cls):
         raise ReferenceProtocolError(f"reference {spec!r} is not a class")
     _check_options(spec, cls, options)

@@ -9,7 +9,10 @@ nothing else.  Pages:
 2. the success ratio against the level, one panel per family, one line per reference;
 3. the peak ``|q2|`` against the level (the mean over seeds; the band: their range), one panel
    per family, one line per reference, with each reference's success threshold (the fraction
-   of its nominal peak) dashed.
+   of its nominal peak) dashed;
+4. the task-1 error against the level, one panel per family, one line per controller variant
+   (the worst of the three task-1 errors over its goal, the median over the references; the
+   band: their range): where task 1 breaks, and which controller keeps it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from workbench.sweep.results import NOMINAL, FamilyInfo, SweepResult, peak_stats
 SCORES_TITLE = "Robustness sweep: scores"
 SUCCESS_TITLE = "Robustness curves: success ratio"
 PEAK_TITLE = "Robustness curves: peak |q2|"
+TASK1_TITLE = "Robustness curves: task-1 error per controller"
 
 
 def colours(result: SweepResult) -> dict[str, str]:
@@ -101,6 +105,8 @@ def scores_page(result: SweepResult) -> Figure:
     s = result.settings
     items = [("base scenario", ", ".join(f"{k} {v}" for k, v in s.get("base_scenario", {}).items())),
              ("seeds", f"{s.get('seeds')} (random families; a deterministic one runs the first)"),
+             ("controllers", ", ".join(s.get("controllers") or ["nominal"])
+              + " (a reference under a variant other than nominal is named NAME@VARIANT)"),
              ("episodes", f"{len(result.rows)} rows, {result.computed} run, {result.cached} from the cache"),
              ("wall", f"{result.wall_s:.0f} s on {s.get('scheduler', '?')}")]
     items += [("skipped", f"{name}: {why}") for name, why in result.skipped.items()]
@@ -179,14 +185,93 @@ def curves_page(result: SweepResult, what: str) -> Figure:
     return fig
 
 
+def task1_ratio(metrics: dict, goals: dict) -> float:
+    """The worst of an episode's three task-1 errors over its goal (1: at the goal), NaN without a trace."""
+    t1 = metrics.get("task1") or {}
+    worst = math.nan
+    for key, goal in (("y_e_max_mm", "y_e_max_mm"), ("orientation_max_mrad", "orientation_max_mrad"),
+                      ("yaw_max_mrad", "yaw_max_mrad")):
+        v, g = t1.get(key), goals.get(goal)
+        if isinstance(v, (int, float)) and isinstance(g, (int, float)) and math.isfinite(v) and g > 0:
+            worst = v / g if not math.isfinite(worst) else max(worst, v / g)
+    return worst
+
+
+def task1_page(result: SweepResult) -> Figure:
+    """Task-1 error against the level per family, one line per controller (median over references, band: range)."""
+    goals = result.settings.get("task1_goals", {})
+    controllers: list[str] = []
+    acc: dict[tuple[str, str, str], dict[str, list[float]]] = {}
+    for r in result.rows:
+        c = str(r.metrics.get("controller") or "nominal")
+        if c not in controllers:
+            controllers.append(c)
+        if r.family == NOMINAL:
+            continue
+        v = task1_ratio(r.metrics, goals)
+        if not math.isfinite(v) and str(r.metrics.get("status")) in ("diverged", "singular"):
+            v = math.inf  # broke: drawn at the top
+        acc.setdefault((c, r.family, r.label), {}).setdefault(r.reference, []).append(v)
+    fig = new_page(TASK1_TITLE, "The worst of the three task-1 errors over its goal (y_e max / "
+                   f"{goals.get('y_e_max_mm', math.nan):g} mm, orientation max / "
+                   f"{goals.get('orientation_max_mrad', math.nan):g} mrad, yaw max / "
+                   f"{goals.get('yaw_max_mrad', math.nan):g} mrad): below the dotted line task 1 kept its goals. "
+                   "One line per controller: the median over the references (each the mean over seeds); the "
+                   "band: their range; a triangle at the top: an episode diverged or turned singular.")
+    rows, cols = _grid(len(result.families))
+    grid = fig.add_gridspec(rows, cols, left=0.06, right=0.98, top=0.82, bottom=0.08, hspace=0.75, wspace=0.22)
+    col = {c: PALETTE[i % len(PALETTE)] for i, c in enumerate(controllers)}
+    for k, fam in enumerate(result.families):
+        ax = fig.add_subplot(grid[k // cols, k % cols])
+        xs, ticks = _x(fam)
+        top = 1.0
+        for i, c in enumerate(controllers):
+            med, lo, hi, broke = [], [], [], []
+            for lb in fam.labels:
+                per_ref = [sum(v) / len(v) for v in acc.get((c, fam.name, lb), {}).values() if v]
+                finite = sorted(x for x in per_ref if math.isfinite(x))
+                broke.append(any(math.isinf(x) for x in per_ref))
+                if finite:
+                    med.append(finite[len(finite) // 2] if len(finite) % 2 else
+                               0.5 * (finite[len(finite) // 2 - 1] + finite[len(finite) // 2]))
+                    lo.append(finite[0])
+                    hi.append(finite[-1])
+                else:
+                    med.append(math.nan)
+                    lo.append(math.nan)
+                    hi.append(math.nan)
+            dx = (i - (len(controllers) - 1) / 2) * 0.06  # side by side where they coincide
+            x = [v + dx for v in xs]
+            ax.plot(x, med, "-o", color=col[c], ms=3.2, lw=1.2)
+            ax.fill_between(x, lo, hi, color=col[c], alpha=0.15, lw=0)
+            top = max([top, *[v for v in hi if math.isfinite(v)]])
+            for xb, b in zip(x, broke, strict=True):
+                if b:
+                    ax.plot(xb, 1.0, marker="^", color=col[c], ms=5, transform=ax.get_xaxis_transform(),
+                            clip_on=False)
+        ax.axhline(1.0, color="0.3", ls=":", lw=0.9)
+        ax.set_yscale("log")
+        ax.set_ylim(1e-3, max(10.0, top * 1.5))
+        unit = "q2_0 [rad], q2dot_0 [rad/s]" if fam.pair else f"{fam.name} [{fam.unit}]"
+        ax.set_xlabel(unit, fontsize=7.6, labelpad=1)
+        ax.set_title(f"{fam.name}{', random' if fam.random else ''}", fontsize=8.8, loc="left")
+        tidy(ax)
+        ax.set_xticks(xs, ticks, fontsize=6.3, rotation=40 if fam.pair else 0)
+    handles = [Line2D([], [], color=col[c], marker="o", ms=3.2, label=f"controller {c}") for c in controllers]
+    handles.append(Line2D([], [], color="0.3", ls=":", lw=0.9, label="the goal"))
+    fig.legend(handles=handles, loc="upper left", ncol=min(8, len(handles)), fontsize=8, frameon=False,
+               bbox_to_anchor=(0.025, 0.89))
+    return fig
+
+
 def sweep_pages(result: SweepResult) -> list[Figure]:
     """Every page of the robustness report, in order."""
-    return [scores_page(result), curves_page(result, "success"), curves_page(result, "peak")]
+    return [scores_page(result), curves_page(result, "success"), curves_page(result, "peak"), task1_page(result)]
 
 
 def page_titles() -> list[str]:
     """The titles of the report's pages, in order."""
-    return [SCORES_TITLE, SUCCESS_TITLE, PEAK_TITLE]
+    return [SCORES_TITLE, SUCCESS_TITLE, PEAK_TITLE, TASK1_TITLE]
 
 
 def build_sweep_report(result: SweepResult, path: str | Path) -> int:

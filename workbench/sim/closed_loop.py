@@ -37,7 +37,6 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from workbench.control.compiled import FastHierarchicalController
 from workbench.control.kernels.spatial import rotvec
 from workbench.control.layout import JIT, O_E1, O_LEN, O_TAU, O_UP
 from workbench.control.types import SingularJacobian, TaskReference
@@ -410,8 +409,9 @@ class ClosedLoop:
         packed: Any = None  # the sample now in smp
         cmd = self._cmd
         ctrl = self._controller
-        # the kernel directly: the compiled controller itself, and step() not replaced (a subclass's or a test's)
-        fast = type(ctrl) is FastHierarchicalController and getattr(step, "__func__", None) is ClosedLoop.step
+        # the kernel directly where the controller offers one (the compiled ones: Controller protocol's
+        # optional kernel_call), and step() not replaced (a subclass's or a test's)
+        fast = callable(getattr(ctrl, "kernel_call", None)) and getattr(step, "__func__", None) is ClosedLoop.step
         if self.perturbed:  # the plain path, one step of it the perturbed one
             fast, step = False, self._perturbed_step
             if self.effects is not None:

@@ -189,7 +189,7 @@ class SwingUpEnv(gym.Env):
     def _build_controller(self) -> None:
         """Controller, closed loop, hanging equilibrium and swing frequency for the current model."""
         options = {} if self.impl is None else {"impl": self.impl}
-        self.controller = make_controller(self.plant, mode=self.scenario.mode, **options)
+        self.controller = make_controller(self.plant, mode=self.scenario.mode, name=self.scenario.controller, **options)
         self.q_eq = hanging_equilibrium(self.plant, self.controller.task1)
         self.loop = ClosedLoop(self.plant, self.controller, self.scenario)
         self.q2_eq = float(self.q_eq[Q2])

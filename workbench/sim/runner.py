@@ -10,7 +10,9 @@ and a one-line reason naming the exception and the reference's file and line
 (:func:`reference_failure`); the trace holds the steps before it.  Every caller of the runner
 (``simulate``, ``compare``, sweeps) shares that.  A :class:`~workbench.errors.UsageError` a
 reference raises (a missing cached solution, a missing policy: bad input, exit code 2) passes
-through, as does what it returns outside the protocol (:func:`~workbench.references.protocol.normalise`).
+through, as does what it returns outside the protocol (:func:`~workbench.references.protocol.normalise`),
+except a NaN or an infinity among the numbers it returns: that is a failure at run time, status
+``failed`` with the value and the time in the reason, like an exception.
 
 A scenario's perturbation (:data:`~workbench.scenario.PERTURBATION_KEYS`,
 :mod:`workbench.plant.perturbation`) is simulated with the controller on the nominal model: the
@@ -31,13 +33,14 @@ from __future__ import annotations
 import inspect
 import time
 import traceback
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from workbench.control.factory import make_controller
-from workbench.errors import UsageError
+from workbench.errors import ReferenceProtocolError, UsageError
 from workbench.plant.equilibrium import FREE_JOINTS, SwingEnergy, consistent_configuration, hanging_equilibrium
 from workbench.plant.model import NV, Q2, Plant, PlatformLimits
 from workbench.plant.perturbation import (
@@ -61,12 +64,12 @@ def reference_failure(exc: BaseException, reference: Any, name: str, during: str
 
     The file and line are those of the innermost frame in the reference's own source file
     (where it went wrong in the user's code, not deep inside a library it called), else the
-    innermost frame.
+    innermost frame.  ``reference``: the instance, or its class (a constructor that raised).
     """
     msg = " ".join(str(exc).split())
     frames = traceback.extract_tb(exc.__traceback__)
     try:
-        own = inspect.getsourcefile(type(reference))
+        own = inspect.getsourcefile(reference if inspect.isclass(reference) else type(reference))
     except TypeError:
         own = None
     mine = [f for f in frames if own and Path(f.filename) == Path(own)]
@@ -74,6 +77,18 @@ def reference_failure(exc: BaseException, reference: Any, name: str, during: str
     where = f" ({Path(frame.filename).name}:{frame.lineno})" if frame is not None else ""
     what = f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
     return f"reference {name} raised in {during}: {what}{where}"
+
+
+def has_nonfinite(value: Any) -> bool:
+    """Whether a reference's return value holds a NaN or an infinity (anywhere in its pairs or mapping)."""
+    if isinstance(value, Mapping):
+        return any(has_nonfinite(v) for v in value.values())
+    if isinstance(value, (tuple, list)):
+        return any(has_nonfinite(v) for v in value)
+    try:
+        return not bool(np.all(np.isfinite(np.asarray(value, dtype=float))))
+    except (TypeError, ValueError):  # not numbers at all: a protocol error, not a non-finite value
+        return False
 
 
 def reset_reference(reference: Any, name: str, scenario: Scenario) -> str | None:
@@ -132,12 +147,16 @@ class Episode:
         limits = PlatformLimits(scenario.platform_force_N, scenario.platform_torque_Nm)
         self.nominal_plant = plant or Plant.load(platform_limits=limits)
         self.plant = simulated_plant(self.nominal_plant, scenario)
-        controller = controller or make_controller(self.nominal_plant, mode=scenario.mode)
+        controller = controller or make_controller(self.nominal_plant, mode=scenario.mode, name=scenario.controller)
         self.effects = PlantEffects.for_scenario(scenario, self.plant)
         wrapped = perturbs_model(scenario) or perturbs_sensor(scenario)
-        if wrapped:
+        sensor = self.effects.sensor if self.effects else None
+        if hasattr(controller, "with_sensor"):  # a state estimate: it computes on its own model already
+            controller = controller.with_sensor(sensor)
+        elif wrapped:
             inner = controller.inner if isinstance(controller, NominalModelController) else controller
-            controller = NominalModelController(inner, self.effects.sensor if self.effects else None)
+            controller = NominalModelController(inner, sensor)
+        wrapped = wrapped or bool(getattr(controller, "estimates_state", False))  # record the true task-1 error
         self.controller = controller
         self.q_eq = hanging_equilibrium(self.plant, self.controller.task1)
         self.energy = SwingEnergy.about(self.plant, self.q_eq)
@@ -197,7 +216,12 @@ class Episode:
             if not (type(value) is tuple and type(prev) is tuple and len(value) == 2 and len(prev) == 2
                     and value[0] is prev[0] and value[1] is prev[1]
                     and type(value[0]) is float and type(value[1]) is float):
-                sample = normalise(value, name)
+                try:
+                    sample = normalise(value, name)
+                except ReferenceProtocolError as exc:  # a NaN or inf: the reference failed at run time
+                    if has_nonfinite(value):
+                        raise EpisodeStop("failed", str(exc)) from None
+                    raise
             prev = value
             return sample
 

@@ -22,6 +22,7 @@ Two ``.npz`` layouts, both read by :meth:`Trace.load`:
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -184,7 +185,7 @@ def _bits(a: np.ndarray, dtype: type) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     with np.errstate(over="ignore"):  # beyond float32's range (a diverged state): inf, as the cast gives
         x = a.astype(dtype)
-    x = x.reshape(x.shape[0], -1).T  # (width, steps)
+    x = x.reshape(x.shape[0], math.prod(x.shape[1:])).T  # (width, steps); not -1: a trace of no step too
     return np.ascontiguousarray(x).view(_UINT[np.dtype(dtype).itemsize])
 
 
@@ -216,7 +217,7 @@ def decode_column(planes: np.ndarray, width: int | None, base_bits: np.ndarray |
     """
     size = planes.shape[0]
     w = 1 if width is None else width
-    flat = np.ascontiguousarray(planes.T).view(_UINT[size]).reshape(w, -1).astype(np.uint64)
+    flat = np.ascontiguousarray(planes.T).view(_UINT[size]).reshape(w, planes.shape[1] // w).astype(np.uint64)
     u = np.cumsum(np.cumsum(flat, axis=1, dtype=np.uint64), axis=1, dtype=np.uint64).astype(_UINT[size])
     if base_bits is not None:
         u = u ^ base_bits

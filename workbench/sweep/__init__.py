@@ -2,8 +2,10 @@
 
 ``families`` (what each family sets, its unit and levels), ``config`` (what a sweep runs),
 ``results`` (the success rule, the scores, the typed result: a leaf the report reads),
-``cache`` (keys and the on-disk store), ``tasks`` (what a Dask worker runs), ``run`` (the whole
-sweep), ``outputs`` (sweep.json, sweep.csv, sweep.pdf).  ``docs/sweep.md`` has the design.
+``cache`` (keys and the on-disk store), ``server`` (what the sweep's child processes run: every
+line of a reference's code, under :class:`workbench.worker.WorkerProcess`), ``tasks`` (what a
+Dask worker runs: it sends each episode to such a child), ``run`` (the whole sweep), ``outputs``
+(sweep.json, sweep.csv, sweep.pdf).  ``docs/sweep.md`` has the design.
 
 The names below are loaded on first use (PEP 562): the command line's parser reads the
 families without importing Dask or the simulator.

@@ -5,13 +5,14 @@ Light (no numpy, no simulator, no Dask): the command line's parser reads the def
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from workbench.errors import UsageError
 from workbench.paths import REPORTS_DIR
-from workbench.scenario import Scenario
+from workbench.scenario import CONTROLLERS, Scenario
 from workbench.sweep.families import FAMILIES, Level, get_family
 from workbench.sweep.results import DEFAULT_SUCCESS_FRACTION
 
@@ -27,6 +28,14 @@ CACHE_SUBDIR = "cache"
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 
 
+def default_episode_timeout(duration_s: float) -> float:
+    """The default wall-clock limit of an episode of ``duration_s`` simulated seconds [s]: the comparison's
+    (:func:`workbench.compare.config.default_episode_timeout`)."""
+    from workbench.compare.config import default_episode_timeout as rule
+
+    return rule(duration_s)
+
+
 def default_workers() -> int:
     """Worker processes of the local cluster by default: the CPUs this process may use."""
     from workbench.analysis.provenance import usable_cpus
@@ -34,24 +43,43 @@ def default_workers() -> int:
     return usable_cpus()
 
 
+#: the most seeds a sweep takes (a count, or the length of a list)
+MAX_SEEDS = 1000
+_SEEDS_ALLOWED = (f"a count N from 1 to {MAX_SEEDS} (the seeds 0..N-1) or a comma-separated list of distinct "
+                  "non-negative integers, e.g. 3 or 0,4,7")
+_DIGITS = re.compile(r"[0-9]+")
+
+
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``--seeds``: ``N`` (the seeds 0 .. N-1) or a comma-separated list (``0,4,7``); one-line error otherwise."""
-    text = text.strip()
-    try:
-        if "," in text:
-            seeds = tuple(int(t) for t in text.split(",") if t.strip())
-        else:
-            n = int(text)
-            if not 1 <= n <= 1000:
-                raise UsageError(f"--seeds {text!r}: a count of seeds must be 1 to 1000 (or give a list: 0,4,7)")
-            seeds = tuple(range(n))
-    except ValueError:
-        raise UsageError(f"--seeds {text!r}: expected a count N (seeds 0..N-1) or a comma-separated list of "
-                         "non-negative integers, e.g. 3 or 0,4,7") from None
-    if not seeds or any(s < 0 for s in seeds):
-        raise UsageError(f"--seeds {text!r}: seeds are non-negative integers, e.g. 3 or 0,4,7")
+    """``--seeds``: ``N`` (the seeds 0 .. N-1) or a comma-separated list (``0,4,7``); one-line error otherwise.
+
+    Every refusal names the value and what is allowed: an empty value, an empty item (``3,``), a
+    count outside 1..1000, something not a non-negative integer, a seed given twice.
+    """
+    where = f"--seeds {text!r}"
+    body = text.strip()
+    if not body:
+        raise UsageError(f"{where}: empty; expected {_SEEDS_ALLOWED}")
+    if "," not in body:
+        if not _DIGITS.fullmatch(body):
+            raise UsageError(f"{where} is not a count of seeds; expected {_SEEDS_ALLOWED}")
+        n = int(body)
+        if not 1 <= n <= MAX_SEEDS:
+            raise UsageError(f"{where}: a count of seeds must be 1 to {MAX_SEEDS} (or give a list of seeds, "
+                             "e.g. 0,4,7)")
+        return tuple(range(n))
+    items = [t.strip() for t in body.split(",")]
+    for item in items:
+        if not item:
+            raise UsageError(f"{where}: an empty item in the list; expected {_SEEDS_ALLOWED}")
+        if not _DIGITS.fullmatch(item):
+            raise UsageError(f"{where}: seed {item!r} is not a non-negative integer; expected {_SEEDS_ALLOWED}")
+    seeds = tuple(int(t) for t in items)
+    if len(seeds) > MAX_SEEDS:
+        raise UsageError(f"{where}: {len(seeds)} seeds; at most {MAX_SEEDS}")
     if len(set(seeds)) != len(seeds):
-        raise UsageError(f"--seeds {text!r}: a seed is given twice")
+        twice = next(t for i, t in enumerate(items) if int(t) in seeds[:i])
+        raise UsageError(f"{where}: seed {twice} is given twice (each seed runs once)")
     return seeds
 
 
@@ -64,10 +92,12 @@ class SweepConfig:
     order (default all); ``levels``: per family, levels replacing its defaults; ``base``: every
     setting but the perturbation (its ``q2_0`` the initial angle of every family but
     ``initial_state``); ``scheduler``: a Dask scheduler's address (``None``: a local cluster
-    of ``workers`` processes).
+    of ``workers`` processes); ``controllers``: the whole-body controller variants, a dimension
+    like the references (each reference runs under each; ``docs/observer.md``).
     """
 
     references: tuple[str, ...] | None = None
+    controllers: tuple[str, ...] = ("nominal",)
     families: tuple[str, ...] = tuple(FAMILIES)
     levels: Mapping[str, tuple[Level, ...]] = field(default_factory=dict)
     seeds: tuple[int, ...] = DEFAULT_SEEDS
@@ -79,6 +109,8 @@ class SweepConfig:
     cache_dir: Path | None = None  # default: <out>/cache
     progress: bool = True
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S
+    #: wall-clock limit of one episode [s]; ``None``: the comparison's rule (:meth:`episode_limit_s`); inf: none
+    episode_timeout_s: float | None = None
 
     def __post_init__(self) -> None:
         if not self.families:
@@ -101,6 +133,22 @@ class SweepConfig:
             raise UsageError("--seeds: no seed")
         if self.references is not None and not self.references:
             raise UsageError("--reference: no reference to sweep")
+        if not self.controllers:
+            raise UsageError("--controller: no controller to sweep")
+        for c in self.controllers:
+            if c not in CONTROLLERS:
+                raise UsageError(f"--controller {c!r}: allowed values are {', '.join(CONTROLLERS)}")
+        if len(set(self.controllers)) != len(self.controllers):
+            raise UsageError("--controller: a controller is given twice (each runs once)")
+        if self.episode_timeout_s is not None and not self.episode_timeout_s > 0:
+            raise UsageError(f"--episode-timeout {self.episode_timeout_s!r}: expected a positive number of seconds")
+
+    def episode_limit_s(self, scenario: Scenario) -> float:
+        """The wall-clock limit of an episode of ``scenario`` [s] (``inf``: none): ``--episode-timeout``, else the
+        rule of ``workbench compare`` (``CompareConfig.episode_limit_s``: 120 s + 10 x the duration)."""
+        if self.episode_timeout_s is not None:
+            return float(self.episode_timeout_s)
+        return default_episode_timeout(scenario.duration_s)
 
     def levels_of(self, name: str) -> tuple[Level, ...]:
         """The levels family ``name`` runs: the override, else its defaults."""

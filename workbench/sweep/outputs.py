@@ -25,9 +25,36 @@ OUTPUT_FILES = ("sweep.json", "sweep.csv", "sweep.pdf")
 ROW_COLUMNS = ("family", "level", "seed", "reference", "success", "why", "nominal_peak_rad", "cached", "key")
 
 
-def check_outputs(out: str | Path, json_path: str | Path | None) -> tuple[Path, Path | None]:
-    """Refuse, before any work, an ``--out`` or ``--json`` the sweep could not write (one line, exit 2)."""
-    return check_output_dir(out, "--out"), check_output_file(json_path, "--json")
+def check_outputs(out: str | Path, json_path: str | Path | None,
+                  cache_dir: str | Path | None = None) -> tuple[Path, Path | None]:
+    """Refuse, before any work, an ``--out``, ``--json`` or ``--cache-dir`` the sweep could not write, or two
+    outputs of the run at one path (one would overwrite the other): one line, exit code 2.
+
+    ``cache_dir``: the episode cache (``None``: ``cache/`` under ``--out``, checked with it).
+    """
+    from workbench.errors import UsageError
+    from workbench.sweep.config import CACHE_SUBDIR
+
+    out_p = check_output_dir(out, "--out")
+    json_p = check_output_file(json_path, "--json")
+    cache_p = check_output_dir(cache_dir if cache_dir is not None else out_p / CACHE_SUBDIR, "--cache-dir")
+    where = out_p.resolve()
+    files = {(where / name): f"--out's {name}" for name in OUTPUT_FILES}
+    cache_text = str(cache_dir) if cache_dir is not None else str(out_p / CACHE_SUBDIR)
+    if json_p is not None:
+        target = json_p.resolve()
+        if target in files:
+            raise UsageError(f"--json {str(json_path)!r} is {files[target]} (the one would overwrite the other): "
+                             "choose another file")
+        if target in (where, cache_p.resolve()) or cache_p.resolve() in target.parents:
+            raise UsageError(f"--json {str(json_path)!r} lies at or inside a folder the sweep writes "
+                             f"(--out {str(out)!r}, --cache-dir {cache_text!r}): choose another file")
+    cache_at = cache_p.resolve()
+    if cache_at in files or any(f in cache_at.parents for f in files) or (
+            json_p is not None and (cache_at == json_p.resolve() or json_p.resolve() in cache_at.parents)):
+        raise UsageError(f"--cache-dir {cache_text!r} is an output file of the sweep (or inside one): "
+                         "choose another folder")
+    return out_p, json_p
 
 
 def sweep_csv(result: SweepResult) -> str:

@@ -171,6 +171,44 @@ def peak_stats(rows: Iterable[SweepRow]) -> dict[str, dict[str, dict[str, tuple[
                         for lv, v in levels.items()} for fam, levels in fams.items()} for ref, fams in acc.items()}
 
 
+# ---------------------------------------------------------------------------------------- what failed
+#: statuses that say a reference (or its process) broke, not the plant: the sweep then exits 1
+BROKEN_STATUSES = ("failed", "crashed", "timeout")
+#: a status as a verb ("2 of 6 episodes timed out")
+_VERB = {"timeout": "timed out"}
+
+
+def not_ok(rows: Sequence[SweepRow]) -> dict[str, str]:
+    """``{reference: why}`` of each reference that failed, in the rows' order (one line each).
+
+    A reference failed where one of its nominal episodes did not finish ``ok`` (none of its
+    episodes can succeed then: there is no peak to judge them against), or where an episode of
+    it failed (the reference raised, returned NaN), crashed (its process died) or timed out.
+    A divergence under a perturbation is a result, not a failure.
+    """
+    out: dict[str, str] = {}
+    for ref in _ordered(rows, "reference"):
+        mine = [r for r in rows if r.reference == ref]
+        parts: list[str] = []
+        told: set[str] = set()
+        for r in mine:
+            if r.family == NOMINAL and r.status != "ok":
+                reason = r.metrics.get("reason") or ""
+                parts.append(f"its nominal episode from q2_0 = {r.label} {_VERB.get(r.status, r.status)}"
+                             + (f": {reason}" if reason else ""))
+                told.add(r.status)
+        others = [r for r in mine if r.family != NOMINAL]
+        for status in BROKEN_STATUSES:
+            hit = [r for r in others if r.status == status]
+            if hit:
+                reason = hit[0].metrics.get("reason") or ""
+                parts.append(f"{len(hit)} of {len(others)} episodes {_VERB.get(status, status)}"
+                             + (f" (first: {reason})" if reason and status not in told else ""))
+        if parts:
+            out[ref] = "; ".join(parts)
+    return out
+
+
 # ---------------------------------------------------------------------------------------- the result
 @dataclass(frozen=True)
 class FamilyInfo:
@@ -220,6 +258,10 @@ class SweepResult:
         """The scores of the swing-up part of the rule alone (:func:`swing_scores`)."""
         return swing_scores(self.rows, float(self.settings.get("success_fraction", DEFAULT_SUCCESS_FRACTION)))
 
+    def not_ok(self) -> dict[str, str]:
+        """The references that failed, and why (:func:`not_ok`): the sweep exits 1 where there is one."""
+        return not_ok(self.rows)
+
     def to_json(self) -> dict[str, Any]:
         """The ``sweep.json`` object (NaN written as ``null`` by the caller's sanitising)."""
         ratios, per_family, total = self.scores()
@@ -233,6 +275,7 @@ class SweepResult:
             "swing_scores": self.swing_scores(),
             "family_scores": per_family,
             "success": ratios,
+            "not_ok": self.not_ok(),
             "episodes": [r.to_dict() for r in self.rows],
             "wall_s": self.wall_s,
             "computed": self.computed,

@@ -1,102 +1,182 @@
-"""What a Dask worker runs: one episode per task, on a process that imported and constructed once.
+"""What a Dask worker runs: one episode per task, sent to a child process of its own (never run in the worker).
 
-A worker process (a local one of a ``LocalCluster`` or one of any cluster given by address)
-loads the heavy modules once, when :class:`Preload` (a Dask worker plugin) sets it up: the
-simulator and the metrics, the compiled kernels (a few closed-loop steps, which also load
-numba's cache), and every reference of the sweep, constructed once into a module-level table
-(:data:`_MADE`): a policy is loaded once per process, and each episode gets a deep copy of
-the untouched instance (:func:`workbench.compare.children.fresh_reference`).
+A Dask worker process is daemonic (it may not have multiprocessing children) and multi-threaded
+(forking it is unsafe), and a reference may crash the interpreter or block: so no episode runs
+in the worker's own process.  :class:`Preload` (a Dask worker plugin) starts, when the worker
+starts (or the sweep joins it), one :class:`~workbench.worker.WorkerProcess` per worker thread,
+serving :mod:`workbench.sweep.server`: a fresh interpreter that imports the simulator, loads the
+compiled kernels and constructs every reference of the sweep once, while the worker goes on.
 
-:func:`run_episode` returns the episode's metrics (``EpisodeMetrics.to_dict``) and whether
-the result may be cached: an episode that finished (``ok``, ``diverged``, ``singular``) is a
-function of its key; one whose reference raised (``failed``) may not be (a missing artefact
-the user may add), so it is run again next time.
+:func:`run_episode` (the task) sends its episode to an idle child of its worker and waits, under
+the episode's time limit, for the result: an episode that finished (``ok``, ``diverged``,
+``singular``) is a function of its key and may be cached; one whose reference raised
+(``failed``) may not be (a missing artefact the user may add).  A child that dies makes its
+episode ``crashed`` (the reason says ``exit code N`` or ``killed by SIGNAME``); one past the limit
+is killed and its episode is ``timeout``; neither is cached (it runs again next time), and the
+next episode gets a new child.
 """
 
 from __future__ import annotations
 
-import sys
+import logging
+import math
+import os
+import queue
+import socket
+import threading
+from dataclasses import replace
 from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from workbench.compare.children import fresh_reference, one_line
-from workbench.paper import PAPER_AMPLITUDE
-from workbench.scenario import Scenario
+from workbench.sweep.server import SERVER
+from workbench.worker import DIED, FINISHED, TIMEOUT, Outcome, WorkerProcess
 
-#: this process's references, constructed once per spec (``fresh_reference``'s table)
-_MADE: dict[str, Any] = {}
 #: statuses of an episode that ran to its end or stopped on its own (deterministic given the key)
 CACHEABLE = ("ok", "diverged", "singular")
+#: the loggers of Dask a quiet (local) worker silences
+DASK_LOGGERS = ("distributed", "tornado", "bokeh", "asyncio")
 
 
-def preload(specs: tuple[str, ...] = ()) -> None:
-    """Import the simulator and the metrics, load the compiled kernels, construct each reference once.
+class _Pool:
+    """This worker process's episode children: one per worker thread, each serving one task at a time."""
 
-    A reference that cannot be constructed here is left for its episodes to report.
-    """
-    import workbench.analysis.metrics  # noqa: F401
-    import workbench.sim.runner  # noqa: F401
-    from workbench.compare.warmup import warm_up
+    def __init__(self, specs: tuple[str, ...], size: int) -> None:
+        from workbench.sweep.server import Setup
 
-    warm_up(Scenario(), stream=_Null())  # the kernels (numba's on-disk cache), once per process
-    # each sweep sets its workers up anew: a long-lived worker of a cluster given by address must not
-    # keep a policy constructed from an earlier sweep's files (the keys are made from today's)
-    _MADE.clear()
-    for spec in specs:
+        self.setup = Setup(tuple(specs), warm=True, construct=True)
+        self.idle: queue.SimpleQueue[WorkerProcess] = queue.SimpleQueue()
+        self.all: list[WorkerProcess] = []
+        self.lock = threading.Lock()
+        for _ in range(max(1, size)):
+            child = WorkerProcess(SERVER, self.setup)
+            try:
+                child.start()  # it sets itself up while the worker joins the sweep
+            except OSError:  # the first task reports it
+                pass
+            self.all.append(child)
+            self.idle.put(child)
+
+    def take(self) -> WorkerProcess:
         try:
-            fresh_reference(spec, _MADE)
-        except Exception:  # its episodes will say why
-            _MADE.pop(spec, None)
-    torch = sys.modules.get("torch")
-    if torch is not None:  # one thread per worker process: the cluster's processes are the parallelism
-        try:
-            torch.set_num_threads(1)
-        except Exception:  # a torch that refuses is slower, not wrong
-            pass
+            return self.idle.get_nowait()
+        except queue.Empty:  # more tasks at once than threads were counted: one more child
+            with self.lock:
+                child = WorkerProcess(SERVER, self.setup)
+                self.all.append(child)
+            return child
+
+    def give(self, child: WorkerProcess) -> None:
+        self.idle.put(child)
+
+    def stop(self) -> None:
+        for child in list(self.all):
+            child.stop(grace_s=1.0)
 
 
-class _Null:
-    """A stream that swallows the warm-up's notice (a worker has no terminal)."""
+_POOL: _Pool | None = None
+_POOL_LOCK = threading.Lock()
 
-    def write(self, text: str) -> int:
-        return len(text)
 
-    def flush(self) -> None:
-        return None
+def _pool(specs: tuple[str, ...] = (), size: int = 1) -> _Pool:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = _Pool(specs, size)
+        return _POOL
+
+
+def start_pool(specs: tuple[str, ...], size: int) -> None:
+    """(Re)start this process's episode children for a sweep of ``specs`` (a new sweep: new children, so that
+    a long-lived worker of a cluster given by address never keeps references constructed from older files)."""
+    global _POOL
+    with _POOL_LOCK:
+        old, _POOL = _POOL, None
+    if old is not None:
+        old.stop()
+    _pool(specs, size)
+
+
+def preload(specs: tuple[str, ...] = (), size: int = 1) -> None:
+    """Start this process's episode children for ``specs`` and wait until they are set up (the plugin's
+    setup without the wait; for running :func:`run_episode` outside Dask, e.g. ``benchmarks/sweep.py``)."""
+    start_pool(specs, size)
+    for child in _pool().all:
+        child.ready()
+
+
+def stop_pool() -> None:
+    """Stop this process's episode children."""
+    global _POOL
+    with _POOL_LOCK:
+        old, _POOL = _POOL, None
+    if old is not None:
+        old.stop()
 
 
 class Preload(WorkerPlugin):
-    """Dask worker plugin: :func:`preload` the sweep's references when a worker starts (or joins)."""
+    """Dask worker plugin: start the episode children of a sweep of ``specs`` when a worker starts (or joins).
+
+    ``quiet``: silence Dask's loggers in the worker (the sweep's own local workers: their shutdown
+    must not print heartbeat errors; a cluster given by address keeps its logging).
+    """
 
     name = "workbench-sweep-preload"
 
-    def __init__(self, specs: tuple[str, ...]) -> None:
+    def __init__(self, specs: tuple[str, ...], quiet: bool = False) -> None:
         self.specs = tuple(specs)
+        self.quiet = quiet
 
     def setup(self, worker: Any) -> None:
-        preload(self.specs)
+        if self.quiet:
+            for name in DASK_LOGGERS:
+                logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        threads = getattr(getattr(worker, "state", None), "nthreads", None) or getattr(worker, "nthreads", 1)
+        start_pool(self.specs, int(threads or 1))
+
+    def teardown(self, worker: Any) -> None:
+        stop_pool()
 
 
-def run_episode(spec: str, name: str, scenario: dict[str, Any]) -> dict[str, Any]:
-    """Run one episode of reference ``spec`` on ``scenario`` (``Scenario.to_dict``); its metrics and cacheability.
+def outcome_metrics(outcome: Outcome) -> tuple[str, str] | None:
+    """``(status, reason)`` of an episode whose child did not answer (``None`` where it did)."""
+    where = " while it was starting" if outcome.starting else ""
+    if outcome.end == DIED:
+        return "crashed", f"its process died{where} ({outcome.detail})"
+    if outcome.end == TIMEOUT:
+        return "timeout", f"{outcome.detail}{where}"
+    if outcome.end != FINISHED:
+        return "failed", f"the sweep's child could not run it: {outcome.detail}"
+    return None
 
-    Returns ``{"metrics": EpisodeMetrics.to_dict(), "cacheable": bool, "ran_on": "host:pid"}``; an
-    exception (the reference's, or a bad scenario's) becomes status ``failed`` with a one-line reason.
+
+def run_episode(spec: str, name: str, scenario: dict[str, Any], limit_s: float = math.inf) -> dict[str, Any]:
+    """Run one episode of reference ``spec`` on ``scenario`` (``Scenario.to_dict``) in a child, within ``limit_s``.
+
+    Returns ``{"metrics": EpisodeMetrics.to_dict(), "cacheable": bool, "ran_on": "host:pid", "process": pid}``
+    (``ran_on``: this Dask worker; ``process``: the child that ran it).  A child that died gives status
+    ``crashed``, one past the limit ``timeout``, with the exit code, the signal or the limit in the reason.
     """
-    import os
-    import socket
+    from workbench.sweep.server import RunEpisode
 
-    from workbench.analysis.metrics import EpisodeMetrics, episode_metrics
-    from workbench.sim.runner import Episode
-
-    sc = Scenario.from_dict(scenario)
+    pool = _pool()
+    child = pool.take()
     try:
-        ref = fresh_reference(spec, _MADE)
-        episode = Episode(sc)
-        trace = episode.run(ref, name)
-        m = episode_metrics(trace, sc, name, episode.plant.dt, amplitude=PAPER_AMPLITUDE)
-    except Exception as exc:  # a reference may fail in any way: recorded, the others run on
-        m = EpisodeMetrics.failed(name, sc, "failed", one_line(exc), PAPER_AMPLITUDE)
-    return {"metrics": m.to_dict(), "cacheable": m.status in CACHEABLE,
-            "ran_on": f"{socket.gethostname()}:{os.getpid()}"}
+        outcome = child.run(RunEpisode(spec, name, scenario), limit_s)
+        if outcome.end == DIED and outcome.starting and child.setup.construct:
+            # it died constructing the references up front: the next child constructs each on its first episode,
+            # so that the one that kills its process takes only its own episodes with it
+            child.setup = replace(child.setup, construct=False)
+    finally:
+        pool.give(child)
+    ran_on = f"{socket.gethostname()}:{os.getpid()}"
+    ended = outcome_metrics(outcome)
+    if ended is None:
+        return {**outcome.value, "ran_on": ran_on, "process": outcome.pid}
+    from workbench.analysis.metrics import EpisodeMetrics
+    from workbench.paper import PAPER_AMPLITUDE
+    from workbench.scenario import Scenario
+
+    status, reason = ended
+    m = EpisodeMetrics.failed(name, Scenario.from_dict(scenario), status, reason, PAPER_AMPLITUDE)
+    return {"metrics": m.to_dict(), "cacheable": False, "ran_on": ran_on, "process": outcome.pid}
