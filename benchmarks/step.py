@@ -23,7 +23,8 @@ reported, minima in the JSON), so machine contention affects both sides of each 
   controller call timed inside a running loop.  ``clear_split_us`` splits the
   clear step alike (MuJoCo queries through :class:`Plant`, ``np.linalg`` calls, the rest).
 
-Usage: ``python benchmarks/step.py [--json FILE] [--steps N] [--repeats R] [--episode-s S]``.
+Usage: ``python benchmarks/step.py [--json FILE] [--steps N] [--repeats R] [--episode-s S]
+[--controller nominal|observer]`` (the compiled variants; ``benchmarks/controllers.py`` times all four).
 """
 
 from __future__ import annotations
@@ -252,8 +253,8 @@ def _episode(ep: Episode, ref: Any, label: str) -> dict[str, Any]:
 
 
 def run(steps: int, repeats: int, clear_steps: int, episode_s: float, clear_episode_s: float,
-        block: int = 100) -> dict[str, Any]:
-    sc = Scenario(q2_0=0.3, duration_s=episode_s)
+        block: int = 100, controller: str = "nominal") -> dict[str, Any]:
+    sc = Scenario(q2_0=0.3, duration_s=episode_s, controller=controller)
     ep = Episode(sc)
     plant, fast = ep.plant, ep.controller
     clear = make_controller(plant, mode=sc.mode, impl="clear")
@@ -334,13 +335,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clear-steps", type=int, default=300, help="steps of the clear controller per round")
     p.add_argument("--episode-s", type=float, default=15.0, help="episode length for the real-time factor")
     p.add_argument("--clear-episode-s", type=float, default=2.0, help="episode length for the clear controller")
+    p.add_argument("--controller", choices=("nominal", "observer"), default="nominal",
+                   help="the compiled controller variant the fast rows measure (docs/observer.md)")
     args = p.parse_args(argv)
     for name in ("steps", "repeats", "clear_steps"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} = {getattr(args, name)}: must be >= 1")
     if not (args.episode_s > 0 and args.clear_episode_s > 0):
         p.error("episode lengths must be > 0 s")
-    r = run(args.steps, args.repeats, args.clear_steps, args.episode_s, args.clear_episode_s)
+    r = run(args.steps, args.repeats, args.clear_steps, args.episode_s, args.clear_episode_s,
+            controller=args.controller)
     s, cs = r["split_us"], r["clear_split_us"]
     print(f"bare mj_step            {r['bare_step_us']:8.2f} us")
     print(f"closed loop, fast       {r['closed_loop_step_us']:8.2f} us   ratio {r['ratio']:.2f}  "

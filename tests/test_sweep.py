@@ -721,7 +721,8 @@ def test_the_controller_is_a_dimension_of_the_sweep_with_its_own_keys_and_rows(t
     assert nominal["metrics"]["controller"] == "nominal" and observed["metrics"]["controller"] == "observer"
     assert nominal["key"] != observed["key"]  # the controller is part of what an episode's result depends on
     # the observer compensates the payload the model does not know: task 1 is held better
-    assert observed["metrics"]["task1"]["orientation_max_mrad"] < nominal["metrics"]["task1"]["orientation_max_mrad"] / 2
+    ori = [row["metrics"]["task1"]["orientation_max_mrad"] for row in (nominal, observed)]
+    assert ori[1] < ori[0] / 2
     r = run_cli("sweep", "--reference", "energy", "--controller", "nominal", "--controller", "nominal", "--out",
                 str(tmp_path / "twice"))
     assert r.returncode == 2 and "given twice" in r.stderr

@@ -107,8 +107,10 @@ def exit_text(returncode: int | None) -> str:
 
 
 @contextlib.contextmanager
-def _sigint_ignored(active: bool) -> Iterator[None]:
-    """SIGINT ignored while a child is started (it inherits the disposition through ``exec``)."""
+def sigint_ignored(active: bool = True) -> Iterator[None]:
+    """SIGINT ignored while children are started: they inherit it (through ``fork`` and ``exec``; a terminal's
+    Ctrl-C reaches the whole process group, and the parent alone decides what it does), and Python and asyncio
+    leave an inherited ignored SIGINT alone.  A no-op outside the main thread or where ``active`` is false."""
     if not active or threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -163,7 +165,7 @@ class WorkerProcess:
         job_r, job_w = os.pipe()
         result_r, result_w = os.pipe()
         try:
-            with _sigint_ignored(self.ignore_sigint):
+            with sigint_ignored(self.ignore_sigint):
                 self._proc = subprocess.Popen(
                     [sys.executable, "-m", self.server, str(job_r), str(result_w)], pass_fds=(job_r, result_w),
                     stdin=subprocess.DEVNULL, stdout=self.stdout, stderr=self.stderr)

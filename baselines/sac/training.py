@@ -41,8 +41,8 @@ import threading
 import time
 import uuid
 import zipfile
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -70,6 +70,7 @@ from workbench.lock import FolderLock
 from workbench.paths import PROJECT_ROOT, RUNS_DIR, SAC_DIR, SAC_DR_DIR, SAC_PAPER_DIR
 from workbench.references.protocol import TRAINING_CURVE_COLUMNS
 from workbench.sim.env import TASK1_GOALS, SwingUpEnv
+from workbench.worker import sigint_ignored
 
 #: the policy set shipped with the workbench: training replaces it only when asked (``replace_shipped``)
 SHIPPED_DIR = SAC_DIR
@@ -295,21 +296,6 @@ class _Stop:
 _WORKER_LOST = (EOFError, ConnectionError)
 
 
-@contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored while environment processes are started: they inherit it (a terminal's Ctrl-C reaches the
-    whole process group; the parent alone decides what it does), and Python leaves an inherited ignored
-    SIGINT alone.  (As :func:`workbench.sweep.run._sigint_ignored` does for the Dask workers.)"""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def _worker_env(config: dict[str, Any]) -> SwingUpEnv:
     """An environment process's environment; the process ignores SIGINT (also where it inherited another
     disposition): Ctrl-C stops the parent, which then closes its environment processes."""
@@ -336,7 +322,7 @@ def _start_env_processes(config: dict[str, Any], n_envs: int, stop: _Stop) -> An
     if forkserver:
         from multiprocessing import forkserver as server
 
-        with _sigint_ignored():
+        with sigint_ignored():
             server.ensure_running()
     env = SubprocVecEnv.__new__(SubprocVecEnv)  # held here from the start: closed whatever stops its start
     stop.disarm()
@@ -345,7 +331,7 @@ def _start_env_processes(config: dict[str, Any], n_envs: int, stop: _Stop) -> An
             if forkserver:
                 env.__init__([make] * n_envs, start_method="forkserver")
             else:
-                with _sigint_ignored():
+                with sigint_ignored():
                     env.__init__([make] * n_envs, start_method="spawn")
         except _WORKER_LOST:
             _await_signal(stop)  # killed by a signal to the whole process group: that signal stops the run

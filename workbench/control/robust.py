@@ -62,8 +62,10 @@ class ObserverController(FastHierarchicalController):
     the observer's bookkeeping (the predicted acceleration a :class:`StateEstimate` uses) without
     estimating or compensating anything.  ``arm_observer_gain``: the arm joints' own (default the
     same); ``latency_s``: the actuation latency the residual assumes (docs/observer.md).  Requires
-    the cross-coupling compensation (its velocity products give ``C qdot``).  Everything else is
-    :class:`FastHierarchicalController`'s.
+    the cross-coupling compensation (its velocity products give ``C qdot``).  The output's ``tau``,
+    ``u_p`` and controls include the compensation; ``g``, ``tau_u``, ``JbarT_F`` and ``F`` are the
+    hierarchy's before it (so ``tau - g - tau_u - JbarT_F`` is what the observer added).  Everything
+    else is :class:`FastHierarchicalController`'s.
     """
 
     _kernel = staticmethod(control_observed)

@@ -66,7 +66,7 @@ from workbench.sweep.config import CACHE_SUBDIR, DEFAULT_REFERENCES, SweepConfig
 from workbench.sweep.families import FAMILIES
 from workbench.sweep.results import NOMINAL, FamilyInfo, SweepResult, SweepRow, judge, task1_goals
 from workbench.sweep.server import host_process
-from workbench.worker import DIED, TIMEOUT, Outcome, WorkerProcess
+from workbench.worker import DIED, TIMEOUT, Outcome, WorkerProcess, sigint_ignored
 
 #: what a scheduler's address looks like: ``tcp://HOST:PORT`` (also tls, ws, wss, ucx, inproc)
 ADDRESS = re.compile(r"^(tcp|tls|ws|wss|ucx|inproc)://[^\s:/]+(:\d{1,5})?/?$")
@@ -389,7 +389,7 @@ def dask_client(config: SweepConfig, specs: tuple[str, ...], stream: TextIO) -> 
                                  f"{config.connect_timeout_s:g} s); start one with `dask worker {address}`") from None
         else:
             # no dashboard; the scheduler's HTTP routes (health, metrics) on a free loopback port, not :8787
-            with _sigint_ignored():  # the workers start ignoring Ctrl-C: the sweep stops them itself, quietly
+            with sigint_ignored():  # the workers start ignoring Ctrl-C: the sweep stops them itself, quietly
                 cluster = LocalCluster(n_workers=config.workers, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=logging.CRITICAL, host="127.0.0.1",
                                        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
@@ -423,20 +423,6 @@ def _close(client: Any, cluster: Any) -> None:
             thing.close(timeout=CLOSE_TIMEOUT_S)
         except Exception:  # already closed, or a worker killed by the same Ctrl-C
             pass
-
-
-@contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored while the local workers are spawned: they inherit it (a terminal's Ctrl-C reaches the
-    whole process group), and Python and asyncio leave an inherited ignored SIGINT alone."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 @contextmanager
