@@ -189,8 +189,9 @@ def table_pages(result: CompareResult) -> list[Figure]:
                              if (v := c.value(e.metrics)) is not None and v > 1.0}
                 for j, c in enumerate(columns) if c.limit_ratio}
         built.append((title, header, rows, colours, widths, best, 2 if k == 0 else None, warn))
-    subtitle = ("One row per reference and initial angle; the numbers are those of metrics.json. "
-                "Bold: best of that initial angle (largest swing, smallest error or thrust). "
+    controller = getattr(result.config.base, "controller", "nominal")
+    subtitle = (f"One row per reference and initial angle, each under the {controller} controller; the numbers are "
+                "those of metrics.json. Bold: best of that initial angle (largest swing, smallest error or thrust). "
                 "Red: a Kinova torque or speed limit exceeded.")
     notes_of = {THRUST_TABLE: thrust_basis(result, short=True)}
     pages: list[Figure] = []
