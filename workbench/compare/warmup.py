@@ -48,7 +48,8 @@ def _run_steps(base: Scenario, impl: str = "fast") -> None:
 
     sc = base.replace(duration_s=WARMUP_STEPS * 1e-3)
     plant = Plant.load(platform_limits=PlatformLimits(sc.platform_force_N, sc.platform_torque_Nm))
-    Episode(sc, plant, make_controller(plant, mode=sc.mode, impl=impl)).run(Hold(), "warm-up")
+    name = sc.controller if impl == "fast" else "nominal"  # the variant's own kernels too (the clear one: nominal)
+    Episode(sc, plant, make_controller(plant, mode=sc.mode, impl=impl, name=name)).run(Hold(), "warm-up")
 
 
 def _compile_controller(base: Scenario) -> None:
