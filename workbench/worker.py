@@ -121,11 +121,15 @@ def sigint_ignored(active: bool = True) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _write_frame(fd: int, obj: Any) -> None:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+def _send(fd: int, data: bytes) -> None:
+    """One frame: ``data``'s length, then ``data``, all of it (a short write on a pipe continues)."""
     view = memoryview(_HEADER.pack(len(data)) + data)
     while view:
         view = view[os.write(fd, view):]
+
+
+def _write_frame(fd: int, obj: Any) -> None:
+    _send(fd, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
 
 
 class WorkerProcess:
@@ -467,9 +471,7 @@ def serve(setup: Callable[[Any], Any], handle: Callable[[Any], Any], argv: list[
                 frame = ("error", _one_line(exc))
                 data = pickle.dumps(frame, protocol=pickle.HIGHEST_PROTOCOL)
             try:
-                view = memoryview(_HEADER.pack(len(data)) + data)
-                while view:
-                    view = view[os.write(result_fd, view):]
+                _send(result_fd, data)
             except OSError:  # the parent is gone
                 break
     except SystemExit as exc:  # a job called sys.exit(): the process ends, as it asked

@@ -34,6 +34,7 @@ from typing import Any
 from baselines._archive import zip_defect
 from baselines.sac.actor import Actor, SB3Actor, numpy_actor
 from workbench.errors import ReferenceProtocolError, UsageError
+from workbench.io import write_synced
 from workbench.lock import LOCK_FILE
 
 #: the files of a set, in the order they are listed
@@ -326,10 +327,7 @@ def install_set(out_dir: str | os.PathLike, files: Mapping[str, bytes]) -> Path:
         for name, data in files.items():
             fd = os.open(staging / name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
             try:
-                view = memoryview(data)
-                while view:
-                    view = view[os.write(fd, view):]
-                os.fsync(fd)
+                write_synced(fd, data)
             finally:
                 os.close(fd)
         if real.is_dir():

@@ -65,7 +65,7 @@ from baselines.sac.policy_set import (
 )
 from workbench.analysis.provenance import provenance
 from workbench.errors import ReferenceProtocolError, UsageError
-from workbench.io import atomic_write_json, atomic_write_text, check_output_dir, dumps
+from workbench.io import atomic_write_json, atomic_write_text, check_output_dir, dumps, usual_permissions, write_synced
 from workbench.lock import FolderLock
 from workbench.paths import PROJECT_ROOT, RUNS_DIR, SAC_DIR, SAC_DR_DIR, SAC_PAPER_DIR
 from workbench.references.protocol import TRAINING_CURVE_COLUMNS
@@ -435,15 +435,10 @@ def _write_temp(folder: Path, name: str, data: bytes) -> Path:
     """``data`` in full, synced, under a temporary name beside ``folder/name`` (the caller renames it)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
     try:
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view):]
-        os.fsync(fd)
+        write_synced(fd, data)
     finally:
         os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    usual_permissions(tmp)
     return Path(tmp)
 
 

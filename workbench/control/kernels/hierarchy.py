@@ -105,6 +105,49 @@ def _task_coriolis(L: np.ndarray, nv: int, Jb: np.ndarray, J1d: np.ndarray, cx: 
 
 
 @njit(**JIT)
+def actuator_controls(act_moment: np.ndarray, act_rowadr: np.ndarray, act_colind: np.ndarray,
+                      act_rownnz: np.ndarray, tau: np.ndarray, GJ: np.ndarray, u_p: np.ndarray,
+                      ctrl: np.ndarray) -> None:
+    """``u_p = J_u^-T tau[0:3]`` (eq. 1, ``J_u`` from MuJoCo's actuator moments) and ``ctrl = [u_p, tau[3:]]``.
+
+    ``GJ``: scratch, at least 3 x 4.  Gaussian elimination with partial pivoting on ``[J_u^T | tau[0:3]]``.
+    """
+    nv = NV
+    for a in range(3):
+        for j in range(4):
+            GJ[a, j] = 0.0
+    for a in range(3):  # GJ[:, :3] = J_u^T
+        adr = act_rowadr[a]
+        for k in range(act_rownnz[a]):
+            col_ = act_colind[adr + k]
+            if col_ < 3:
+                GJ[col_, a] = act_moment[adr + k]
+    for i in range(3):
+        GJ[i, 3] = tau[i]
+    for c in range(3):
+        p = c
+        for r in range(c + 1, 3):
+            if abs(GJ[r, c]) > abs(GJ[p, c]):
+                p = r
+        if p != c:
+            for j in range(4):
+                GJ[c, j], GJ[p, j] = GJ[p, j], GJ[c, j]
+        for r in range(c + 1, 3):
+            f = GJ[r, c] / GJ[c, c]
+            for j in range(c, 4):
+                GJ[r, j] -= f * GJ[c, j]
+    for i in range(2, -1, -1):
+        s = GJ[i, 3]
+        for j in range(i + 1, 3):
+            s -= GJ[i, j] * u_p[j]
+        u_p[i] = s / GJ[i, i]
+    for i in range(3):
+        ctrl[i] = u_p[i]
+    for i in range(3, nv):
+        ctrl[i] = tau[i]
+
+
+@njit(**JIT)
 def control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.ndarray, crb: np.ndarray,
             subtree_com: np.ndarray, site_xpos: np.ndarray, site_xmat: np.ndarray, act_moment: np.ndarray,
             act_rowadr: np.ndarray, act_colind: np.ndarray, act_rownnz: np.ndarray, ref_q: np.ndarray,
@@ -367,39 +410,8 @@ def control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.nda
     if passive:
         tau[_Q2] = 0.0
 
-    # ---- platform wrench u_p = J_u^-T tau[0:3] (eq. 1), J_u from MuJoCo's actuator moments
-    for a in range(3):
-        for j in range(4):
-            GJ[a, j] = 0.0
-    for a in range(3):  # GJ[:, :3] = J_u^T
-        adr = act_rowadr[a]
-        for k in range(act_rownnz[a]):
-            col_ = act_colind[adr + k]
-            if col_ < 3:
-                GJ[col_, a] = act_moment[adr + k]
-    for i in range(3):
-        GJ[i, 3] = tau[i]
-    for c in range(3):  # Gaussian elimination with partial pivoting
-        p = c
-        for r in range(c + 1, 3):
-            if abs(GJ[r, c]) > abs(GJ[p, c]):
-                p = r
-        if p != c:
-            for j in range(4):
-                GJ[c, j], GJ[p, j] = GJ[p, j], GJ[c, j]
-        for r in range(c + 1, 3):
-            f = GJ[r, c] / GJ[c, c]
-            for j in range(c, 4):
-                GJ[r, j] -= f * GJ[c, j]
-    for i in range(2, -1, -1):
-        s = GJ[i, 3]
-        for j in range(i + 1, 3):
-            s -= GJ[i, j] * u_p[j]
-        u_p[i] = s / GJ[i, i]
-    for i in range(3):
-        ctrl[i] = u_p[i]
-    for i in range(3, nv):
-        ctrl[i] = tau[i]
+    # ---- platform wrench u_p = J_u^-T tau[0:3] (eq. 1) and the actuator controls
+    actuator_controls(act_moment, act_rowadr, act_colind, act_rownnz, tau, GJ, u_p, ctrl)
     if status == 0 and kappa_f <= params[P_LIMIT]:
         for i in range(nv):
             ctrl_out[i] = ctrl[i]
@@ -407,7 +419,8 @@ def control(qpos: np.ndarray, qvel: np.ndarray, cdof: np.ndarray, cinert: np.nda
 
 
 def late_callees() -> list[tuple[Any, tuple[Any, ...]]]:
-    """The kernels :func:`control` calls last, in the order it calls them, with the argument types it calls them with.
+    """The kernels :func:`control` calls last, in the order it calls them, with the argument types it calls them with
+    (all but the small :func:`actuator_controls`, its very last call, which it compiles itself).
 
     A cold compile of :func:`control` compiles its callees as its type inference reaches them, one
     after the other; the warm-up's helper process compiles these meanwhile
@@ -435,4 +448,4 @@ def late_callees() -> list[tuple[Any, tuple[Any, ...]]]:
     ]
 
 
-__all__ = ["control", "late_callees"]
+__all__ = ["actuator_controls", "control", "late_callees"]

@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from workbench.control.kernels.hierarchy import control
+from workbench.control.kernels.hierarchy import actuator_controls, control
 from workbench.control.kernels.linalg import solve_vec
 from workbench.control.layout import (
     JIT,
@@ -37,6 +37,7 @@ from workbench.control.layout import (
     O_UP,
     P_LIMIT,
     P_PASSIVE,
+    S_GJ,
     S_JB,
     S_L,
     S_LAM2,
@@ -57,8 +58,7 @@ B_INVDT = B_GAIN + 1  # 1 / dt
 B_LO = B_INVDT + 1  # nu: the actuators' lower force limits (-inf where unlimited)
 B_HI = B_LO + NV  # nu: upper limits
 B_WORK = B_HI + NV  # nv: workspace
-B_A3 = B_WORK + NV  # 3 x 4: workspace of the platform wrench's elimination
-B_LAG = B_A3 + 12  # the latency assumed between a command and its torque, in steps (0 .. LAG_MAX)
+B_LAG = B_WORK + NV  # the latency assumed between a command and its torque, in steps (0 .. LAG_MAX)
 B_STEP = B_LAG + 1  # steps seen since the reset (the FIFO's position)
 B_FIFO = B_STEP + 1  # (LAG_MAX + 1) x nv: the delivered torques of the last steps, by step modulo LAG + 1
 #: the largest latency the observer can assume [steps]
@@ -114,40 +114,8 @@ def compensate(qvel: np.ndarray, act_moment: np.ndarray, act_rowadr: np.ndarray,
                 for j in range(nv):
                     tau[j] += Jb[M1 + k, j] * f
             tau[Q2] = 0.0
-        # u_p = J_u^-T tau[0:3] (eq. 1): Gaussian elimination on [J_u^T | tau[0:3]]
-        A = obs[B_A3:B_A3 + 12].reshape((3, 4))
-        for c in range(3):
-            for k in range(4):
-                A[c, k] = 0.0
-        for i in range(3):
-            adr = act_rowadr[i]
-            for k in range(act_rownnz[i]):
-                c = act_colind[adr + k]
-                if c < 3:
-                    A[c, i] = act_moment[adr + k]
-        for i in range(3):
-            A[i, 3] = tau[i]
-        for c in range(3):
-            p = c
-            for k in range(c + 1, 3):
-                if abs(A[k, c]) > abs(A[p, c]):
-                    p = k
-            if p != c:
-                for k in range(4):
-                    A[c, k], A[p, k] = A[p, k], A[c, k]
-            for k in range(c + 1, 3):
-                f = A[k, c] / A[c, c]
-                for j in range(c, 4):
-                    A[k, j] -= f * A[c, j]
-        for i in range(2, -1, -1):
-            s = A[i, 3]
-            for j in range(i + 1, 3):
-                s -= A[i, j] * u_p[j]
-            u_p[i] = s / A[i, i]
-        for i in range(3):
-            ctrl[i] = u_p[i]
-        for i in range(3, nv):
-            ctrl[i] = tau[i]
+        # u_p = J_u^-T tau[0:3] (eq. 1) and the controls, in the hierarchy's scratch (free once it returned)
+        actuator_controls(act_moment, act_rowadr, act_colind, act_rownnz, tau, W2[S_GJ], u_p, ctrl)
 
     # ---- what the actuators deliver: tau_a = sum over actuators of moment * clip(ctrl), as commanded
     # ``lag`` steps ago where a latency is assumed (until then: the first command, as the plant holds it)
