@@ -97,6 +97,8 @@ def test_the_kalman_gain_is_the_riccati_fixed_point() -> None:
 def test_a_controller_is_chosen_by_name_and_a_bad_one_refused(plant: Plant) -> None:
     assert type(make_controller(plant, name="observer")) is ObserverController
     assert isinstance(make_controller(plant, name="robust"), StateEstimate)
+    with pytest.raises(ValueError, match="runs no observer"):  # it would compensate, silently, as robust does
+        make_controller(plant, name="estimator", arm_observer_gain=1000.0)
     with pytest.raises(ScenarioError, match="allowed values are nominal, observer, estimator, robust"):
         Scenario(controller="obsrver")
     assert "controller" not in Scenario().to_dict()  # a nominal run is recorded as before

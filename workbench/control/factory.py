@@ -62,6 +62,9 @@ def make_controller(plant: Plant, mode: Mode = "passive", impl: Literal["fast", 
 
     estimator = {k: options.pop(k) for k in ESTIMATOR_OPTIONS if k in options}
     if name == "estimator":
+        gains = [k for k in ("observer_gain", "arm_observer_gain") if k in options]
+        if gains:
+            raise ValueError(f"controller 'estimator' runs no observer: it takes no {', '.join(gains)}")
         options["observer_gain"] = 0.0  # its bookkeeping only: the predicted acceleration
     inner = ObserverController(plant, mode=mode, **options)
     if name == "observer":
