@@ -30,7 +30,7 @@
 # %% [markdown]
 # ## Background
 #
-# **The protocol** (README, "Writing a reference"). A reference sees what a sensor would give — the time and
+# **The protocol** (docs/references.md, "Writing one"). A reference sees what a sensor would give — the time and
 # the ten coordinates and their rates — and returns the elbow references of task 2:
 #
 # ```python
