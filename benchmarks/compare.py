@@ -10,7 +10,7 @@ so a slower or busier machine changes the seconds but much less the units.  Meas
   the CLI (``workbench.cli.main`` and its parser), the workbench core (``compare``, ``sim``,
   ``analysis``), the default references' classes (``sac`` brings torch and stable-baselines3)
   and the report (matplotlib);
-* ``compile``: the warm-up (:func:`workbench.compare.warmup.warm_up`, the closed loop's numba
+* ``compile``: the warm-up (:func:`workbench.sim.warmup.warm_up`, the closed loop's numba
   kernels) in a fresh interpreter, ``cold`` with an empty temporary ``NUMBA_CACHE_DIR`` (a fresh
   clone) and ``warm`` with the machine's cache;
 * the default comparison run here, instrumented (``compare()`` with the default
@@ -115,7 +115,7 @@ print(json.dumps(T))
 _COMPILE = """
 import io, json, time
 import workbench.compare.runner, workbench.sim.runner, workbench.references.builtins
-from workbench.compare.warmup import warm_up
+from workbench.sim.warmup import warm_up
 from workbench.scenario import Scenario
 t = time.perf_counter(); warm_up(Scenario(), stream=io.StringIO()); print(json.dumps(time.perf_counter() - t))
 """

@@ -512,7 +512,7 @@ def test_the_kernels_are_compiled_in_the_parent_before_the_episodes_start(tmp_pa
 
 
 def test_the_compile_notice_is_one_line_and_only_when_it_takes_long(monkeypatch, capsys) -> None:
-    import workbench.compare.warmup as warmup
+    import workbench.sim.warmup as warmup
     from workbench.scenario import Scenario
 
     monkeypatch.setattr(warmup, "_compile", lambda base: time.sleep(0.5))
@@ -533,23 +533,24 @@ def test_the_compile_notice_is_one_line_and_only_when_it_takes_long(monkeypatch,
 
 def test_a_warm_cache_starts_no_compile_helper(monkeypatch) -> None:
     """The warm-up forks its helper only for kernels numba has not cached for their current source."""
-    import workbench.compare.warmup as warmup
+    import workbench.sim.warmup as warmup
     from workbench.control.kernels.hierarchy import control
+    from workbench.numba_compat import cached
     from workbench.references.shaping import compiled_shaper_step
     from workbench.scenario import Scenario
     from workbench.sim.closed_loop import _diverged, _record
 
     warmup.warm_up(Scenario())
-    assert warmup._cached((control, _record, compiled_shaper_step(), _diverged))
-    assert warmup._start_helper(Scenario(), own_threads=threading.active_count() - 1) is None
-    assert not warmup._cached((object(),))  # not a numba dispatcher: taken for cold
+    assert all(cached(k) for k in (control, _record, compiled_shaper_step(), _diverged))
+    assert warmup.start_helper(Scenario(), own_threads=threading.active_count() - 1) is None
+    assert not cached(object())  # not a numba dispatcher: taken for cold
     # nor from a process running threads of others (their locks would be copied half-held)
-    monkeypatch.setattr(warmup, "_cached", lambda kernels: False)
+    monkeypatch.setattr("workbench.numba_compat.cached", lambda kernel: False)
     stop = threading.Event()
     other = threading.Thread(target=stop.wait, daemon=True)
     other.start()
     try:
-        assert warmup._start_helper(Scenario(), own_threads=threading.active_count() - 2) is None
+        assert warmup.start_helper(Scenario(), own_threads=threading.active_count() - 2) is None
     finally:
         stop.set()
         other.join()
@@ -569,7 +570,7 @@ def test_a_cold_cache_is_compiled_once_outside_every_episode(tmp_path) -> None:
 
 _REQUESTED = """
 import json
-import workbench.compare.warmup as warmup
+import workbench.sim.warmup as warmup
 import workbench.control.kernels.hierarchy as H
 from workbench.scenario import Scenario
 

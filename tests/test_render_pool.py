@@ -3,7 +3,6 @@ fed each trace as it comes, and what happens when one cannot render, dies or run
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import signal
 import time
@@ -88,14 +87,14 @@ def test_frames_come_while_the_comparison_runs_and_each_job_goes_as_it_is_submit
     first, second = _episode(trace_file, "a"), _episode(trace_file, "b")
     pool.submit(first)
     _until(lambda: first.frames is not None, pool)  # rendered before the pool is told there is no more
-    assert not pool.closed and pool.children and pool.children[0].proc.poll() is None  # the same child waits
+    assert not pool.closed and pool.children and pool.children[0].worker.is_ready  # the same child waits
     pool.submit(second)
     _finish(pool)
     for e in (first, second):
         assert e.render_error is None and e.frames["frames"].shape == (len(TIMES), 360, 480, 3)
         assert e.frames["frames"][0].std() > 5  # a picture, not a blank
     assert np.array_equal(first.frames["frames"], second.frames["frames"])  # the same trace, the same scene
-    assert pool.summary.backend == backend and not pool.summary.failures and pool._n == 1  # one child for both
+    assert pool.summary.backend == backend and not pool.summary.failures and pool.spawned == 1  # one child for both
 
 
 def test_a_backend_that_cannot_render_hands_its_jobs_to_the_next(trace_file, backend, tmp_path, monkeypatch) -> None:
@@ -114,7 +113,7 @@ def test_a_child_that_dies_takes_only_the_job_it_was_on(trace_file, backend, tmp
     pool, seen = _pool(tmp_path)
     pool.start()
     _until(lambda: pool.confirmed is not None, pool)
-    os.kill(pool.children[0].proc.pid, signal.SIGKILL)
+    os.kill(pool.children[0].worker.pid, signal.SIGKILL)
     lost, kept = _episode(trace_file, "lost"), _episode(trace_file, "kept")
     pool.submit(lost)  # sent to the child before its death is seen: the job it was on
     pool.submit(kept)
@@ -147,29 +146,28 @@ def test_a_child_without_a_context_in_time_is_a_backend_failure_not_a_loop(trace
     pool.submit(e)
     time.sleep(0.01)
     _finish(pool)
-    assert pool.summary.unavailable and "no GL context within 0.001 s" in pool.summary.unavailable
-    assert e.frames is None and pool._n == 1  # one child tried, not one after another
+    assert pool.summary.unavailable and "did not start within 0.001 s" in pool.summary.unavailable
+    assert e.frames is None and pool.spawned == 1  # one child tried, not one after another
 
 
-def _hold_pipes() -> None:
-    time.sleep(10)
+def test_a_closed_pool_ends_its_child_at_once_though_forked_children_run(trace_file, backend, tmp_path,
+                                                                         monkeypatch) -> None:
+    from workbench.worker import WorkerProcess
 
-
-def test_the_end_line_ends_a_child_whose_pipe_a_forked_process_still_holds(trace_file, backend, tmp_path,
-                                                                           monkeypatch) -> None:
     _with_backends(monkeypatch, [backend])
     pool, _ = _pool(tmp_path)
     pool.start()
-    holder = mp.get_context("fork").Process(target=_hold_pipes, daemon=True)  # as the episode workers are
+    holder = WorkerProcess("workbench.compare.children", None, fork=True)  # as the episode children are
     holder.start()
     try:
         _until(lambda: pool.confirmed is not None, pool)
-        proc = pool.children[0].proc
+        pid = pool.children[0].worker.pid
         t0 = time.monotonic()
         pool.close()
         _until(lambda: not pool.busy, pool, timeout=8.0)
-        assert proc.poll() == 0 and time.monotonic() - t0 < 8.0
+        assert not pool.children and time.monotonic() - t0 < 1.5  # it saw its pipe hang up: no kill
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)  # reaped
     finally:
         holder.kill()
-        holder.join()
         pool.kill()

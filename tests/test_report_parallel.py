@@ -46,7 +46,7 @@ def test_parts_give_the_pages_of_one_process_in_its_order(result, tmp_path: Path
 def test_a_part_that_dies_is_drawn_again_here(result, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import os
 
-    monkeypatch.setattr(parallel, "_child", lambda *a: os._exit(3))  # every forked part fails
+    monkeypatch.setattr(parallel, "handle", lambda job: os._exit(3))  # every forked part dies
     n = build_report(result, tmp_path / "r.pdf", parts=2)
     assert n == len(page_plan(result))
     assert _texts(tmp_path / "r.pdf") == _texts_of_one(result, tmp_path)

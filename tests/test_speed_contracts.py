@@ -220,25 +220,20 @@ def test_one_render_child_takes_several_jobs_and_a_failing_one_does_not_stop_the
     from workbench.sim import render as rendermod
 
     sine_trace.save(tmp_path / "t.npz", compact=True)
-    paths = []
-    for name, trace in (("a", tmp_path / "t.npz"), ("bad", tmp_path / "missing.npz"), ("b", tmp_path / "t.npz")):
-        job = rendermod.RenderJob(trace=str(trace), times=[0.0, 1.0], frames_out=str(tmp_path / f"{name}.frames.npz"),
-                                  width=64, height=48)
-        job.write(tmp_path / f"{name}.json")
-        paths.append(tmp_path / f"{name}.json")
+    jobs = [rendermod.RenderJob(trace=str(tmp_path / name), times=[0.0, 1.0], width=64, height=48)
+            for name in ("t.npz", "missing.npz", "t.npz")]
     for backend in rendermod.candidate_backends():
-        proc = rendermod.start(paths, backend)
-        _, err = proc.communicate(timeout=120)
-        if proc.returncode != rendermod.EXIT_NO_GL:
-            break
+        with rendermod.worker(backend) as child:
+            if child.ready() is not None:  # no GL context with this backend
+                continue
+            a, bad, b = (child.run(job, 120) for job in jobs)
+        break
     else:
         pytest.skip("no offscreen GL backend here")
-    assert proc.returncode == 1 and "missing.npz" in err
-    assert "missing.npz" in rendermod.error_path(paths[1]).read_text()
-    assert not (tmp_path / "bad.frames.npz").exists()
-    with np.load(tmp_path / "a.frames.npz") as a, np.load(tmp_path / "b.frames.npz") as b:
-        assert a["frames"].shape == (2, 48, 64, 3) and a["frames"].std() > 5
-        assert np.array_equal(a["frames"], b["frames"])  # the same scene, reused, draws the same
+    assert a.finished and b.finished and not bad.finished and "missing.npz" in bad.detail
+    assert a.pid == bad.pid == b.pid  # one child for all three
+    assert a.value["frames"].shape == (2, 48, 64, 3) and a.value["frames"].std() > 5
+    assert np.array_equal(a.value["frames"], b.value["frames"])  # the same scene, reused, draws the same
 
 
 # ------------------------------------------------------------------------------ the comparison's pool of workers
@@ -306,47 +301,26 @@ def test_a_worker_runs_many_episodes_each_on_a_fresh_reference_and_a_crash_costs
     assert max(runs.values()) >= 2  # ... and ran several of its episodes
 
 
-def test_episodes_go_longest_first_once_each_reference_has_shown_what_its_episodes_take(tmp_path) -> None:
-    """The scheduler's order (one worker here): each reference's first episode in the plan's order, then the
+def test_episodes_go_longest_first_once_each_reference_has_shown_what_its_episodes_take() -> None:
+    """The order (one child at a time): each reference's first episode in the plan's order, then the
     references whose episodes took longest, so that the run ends on its shortest episodes."""
-    from workbench.compare import CompareConfig
-    from workbench.compare.results import ReferenceInfo
-    from workbench.compare.scheduler import Scheduler, _Worker
+    from workbench.compare.scheduler import next_episode
 
     took = {"a": 1.0, "b": 3.0, "c": 2.0}
-    config = CompareConfig(references=tuple(took), q2_0=(0.1, 0.0), render=False, progress=False, analysis=False)
-    sched = Scheduler(config, tmp_path, [ReferenceInfo(name=n, spec=n) for n in took])
-    sched.plan()
-    sched.workers.append(_Worker(process=None, conn=None, specs=set()))
+    pending = [(spec, i) for spec in took for i in range(2)]
+    costs: dict[str, list[float]] = {}
     order = []
-    while sched.pending:
-        task, worker = sched._next_episode()
-        assert worker is sched.workers[0]  # the idle worker, no new one
-        sched.pending.remove(task)
-        sched.running.append(task)
-        spec = task.episode.reference.spec
-        order.append(f"{spec}{task.episode.scenario_index}")
-        sched.running.remove(task)
-        sched.costs.setdefault(spec, []).append(took[spec])
+    while pending:
+        spec, i = pending.pop(next_episode([p[0] for p in pending], costs, running=[]))
+        order.append(f"{spec}{i}")
+        costs.setdefault(spec, []).append(took[spec])
     assert order == ["a0", "b0", "c0", "b1", "c1", "a1"]
 
 
-def test_the_traces_read_while_the_episodes_run_are_the_files(tmp_path) -> None:
-    """The comparison reads each finished trace while it waits on the others (the report's parts then share
-    it): what it read is what the file holds, column for column."""
-    from workbench.compare import CompareConfig, compare
+def test_a_reference_with_an_episode_running_waits_until_its_cost_is_known() -> None:
+    from workbench.compare.scheduler import next_episode
 
-    seen = {}
-
-    def report(result, path) -> None:
-        for e in result.episodes:
-            seen[e.stem] = e._trace
-            loaded = Trace.load(e.trace_path)
-            if e._trace is not None:
-                assert all(np.array_equal(getattr(e._trace, c), getattr(loaded, c)) for c in COLUMNS)
-        path.write_bytes(b"%PDF")
-
-    config = CompareConfig(references=("hold", "sine"), q2_0=(0.1, 0.0, -0.05), base=Scenario(duration_s=0.3),
-                           jobs=1, render=False, progress=False, analysis=False)
-    compare(config, tmp_path / "out", build_report=report)
-    assert len(seen) == 6 and sum(t is not None for t in seen.values()) >= 4  # all but the last ones
+    assert next_episode(["a", "b"], {}, running=["a"]) == 1  # b's cost is to be learnt; a's is on its way
+    assert next_episode(["a", "b"], {"b": [1.0]}, running=["a"]) == 1  # a known cost beats one being learnt
+    assert next_episode(["a", "b"], {"a": [2.0], "b": [1.0]}, running=[]) == 0
+    assert next_episode(["a", "a"], {"a": [1.0]}, running=[]) == 0  # ties: the plan's order

@@ -24,5 +24,17 @@ class ReferenceProtocolError(UsageError):
     """A reference could not be loaded or returned something outside the protocol."""
 
 
+def one_line(exc: BaseException, *, typed: bool = True, where: bool = False) -> str:
+    """An exception on one line: ``Type: message`` (``typed=False``: the message alone, or the type where it
+    has none), with ``where`` the file and line it was raised at: ``Type: message (file.py:12)``."""
+    import traceback
+    from pathlib import Path
+
+    msg = " ".join(str(exc).split())
+    text = (f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__) if typed else msg or type(exc).__name__
+    tb = traceback.extract_tb(exc.__traceback__) if where else []
+    return f"{text} ({Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else text
+
+
 #: exit code of a usage error
 EXIT_USAGE = 2

@@ -41,8 +41,8 @@ from workbench.compare.references import resolve_references
 from workbench.compare.results import CompareResult, EpisodeOutcome, ReferenceInfo
 from workbench.compare.scheduler import Scheduler
 from workbench.compare.settings import capture_settings
-from workbench.compare.warmup import warm_up
 from workbench.errors import ReferenceProtocolError, UsageError
+from workbench.sim.warmup import warm_up
 
 
 def add_optimality_gaps(episodes: Sequence[EpisodeOutcome]) -> None:
@@ -92,8 +92,7 @@ def run(config: CompareConfig, staging: Path) -> CompareResult:
             refuse_unresolved(refs)
         if any(r.error is None for r in refs):
             warm_up(config.base)  # compile here, once: the forked episodes inherit it and time none of it
-        # while the episodes run: their traces read (the report reads them all), the report's modules imported
-        scheduler = Scheduler(config, staging, refs, renders, load_traces=True, idle=[_import_report])
+        scheduler = Scheduler(config, staging, refs, renders)
         scheduler.run()
     finally:
         renders.kill()

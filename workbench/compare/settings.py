@@ -10,11 +10,8 @@ import numpy as np
 
 from workbench.compare.references import shown_path
 from workbench.compare.results import GainSettings, RunSettings
+from workbench.errors import one_line
 from workbench.scenario import Scenario
-
-
-def _one_line(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
 
 def capture_settings(base: Scenario) -> RunSettings:
@@ -30,7 +27,7 @@ def capture_settings(base: Scenario) -> RunSettings:
     try:
         plant = Plant.load(path, platform_limits=PlatformLimits(base.platform_force_N, base.platform_torque_Nm))
     except Exception as exc:  # every episode failed on the same cause and says so in the table
-        return RunSettings(model_path=shown_path(path), error=f"plant: {_one_line(exc)}")
+        return RunSettings(model_path=shown_path(path), error=f"plant: {one_line(exc)}")
     g = plant.gravity(plant.home_q)
     d = plant.set_state(plant.home_q, np.zeros(len(plant.home_q)))
     # tau_p = J_u^T u_p (paper eq. 1) holding g on q1 and q3; q2 is passive (it settles at its equilibrium)
@@ -44,7 +41,7 @@ def capture_settings(base: Scenario) -> RunSettings:
     try:
         ctrl = make_controller(plant, mode=base.mode, name=base.controller)
     except Exception as exc:  # the episodes report their own failure; the settings say what was loaded
-        return RunSettings(**kw, error=f"controller: {_one_line(exc)}")
+        return RunSettings(**kw, error=f"controller: {one_line(exc)}")
     g = ctrl.gains
     gain = getattr(getattr(ctrl, "inner", ctrl), "observer_gain", 0.0)
     what = f"{base.controller} ({type(ctrl).__name__}{f', observer K_O {gain:g} rad/s' if gain else ''})"

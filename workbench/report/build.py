@@ -20,11 +20,12 @@ from workbench.report.filmstrip import filmstrip_pages
 from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, footer, frames_ok
 from workbench.report.headline import bars_page
 from workbench.report.overlays import overlay_page
-from workbench.report.parallel import can_fork, write_parallel
+from workbench.report.parallel import write_parallel
 from workbench.report.phase import PHASE_TITLE, phase_page_count, phase_pages
 from workbench.report.tables import table_page_count, table_pages
 from workbench.report.title import title_page
 from workbench.report.training import page_title, training_page
+from workbench.worker import can_fork
 
 if TYPE_CHECKING:
     from workbench.compare.results import CompareResult

@@ -1,22 +1,17 @@
 """The report drawn by several processes at once, its parts merged into one PDF (pypdf).
 
-Nearly all of a report's time is matplotlib drawing and writing its pages (180 axes in the
-default comparison's 24 pages), one page family after another on one core.  Here the page
-families (:func:`~workbench.report.build.page_families`) are shared out over ``parts``
-processes, longest first to the least loaded: each share is drawn by a forked child into a PDF
-of its own, with the pages' global numbers in their footers, and this process merges the parts
-in page order into ``path``, atomically.  This process draws none: its heap stays free of the
-pages' objects, which a child drops for nothing (it exits) and this one by a collection (~0.4 s
-for a comparison's report).  A child that
-fails or dies has its share drawn here afterwards (a report is never short of a page); where
-``fork`` is missing, or ``parts`` is 1, the report is drawn as before, in this process alone.
+Nearly all of a report's time is matplotlib drawing and writing its pages, one page family
+after another on one core.  Here the page families (:func:`~workbench.report.build.page_families`)
+are shared out over ``parts`` forked children (:class:`~workbench.worker.WorkerProcess`, serving
+this module), longest first to the least loaded: each share is drawn into a PDF of its own, with
+the pages' global numbers in their footers, and this process merges the parts in page order
+into ``path``, atomically.  This process draws none: its heap stays free of the pages' objects.
+A child that fails or dies has its share drawn here afterwards (a report is never short of a
+page); where ``fork`` is missing, or ``parts`` is 1, the report is drawn in this process alone.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-import signal
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -25,6 +20,7 @@ from typing import Any
 from matplotlib.backends.backend_pdf import PdfPages
 
 from workbench.io import atomic_path
+from workbench.worker import WorkerProcess
 
 #: at most this many processes draw one report (more parts: more copies of the fonts, little gain)
 MAX_PARTS = 4
@@ -41,10 +37,6 @@ def share_out(costs: Sequence[float], parts: int) -> list[list[int]]:
     return [sorted(s) for s in shares if s]
 
 
-def can_fork() -> bool:
-    return "fork" in mp.get_all_start_methods()
-
-
 #: what draws a page family (its pages) and what writes one page (pdf, figure, provenance, page number)
 Draw = Callable[[Any], list[Any]]
 Save = Callable[[PdfPages, Any, Any, int], None]
@@ -59,15 +51,21 @@ def _draw(families: Sequence[Any], share: Sequence[int], offsets: Sequence[int],
                 save(pdf, fig, provenance, offsets[i] + j + 1)
 
 
-def _child(*args: Any) -> None:
-    """A forked part: Ctrl-C and SIGTERM end it quietly (the parent cleans up); any failure is exit code 1."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(sig) is not signal.SIG_IGN:
-            signal.signal(sig, signal.SIG_DFL)
-    try:
-        _draw(*args)
-    except BaseException:
-        os._exit(1)
+#: this module, as :class:`~workbench.worker.WorkerProcess` names it
+SERVER = "workbench.report.parallel"
+_WORK: tuple[Any, ...] = ()
+
+
+def setup(work: tuple[Any, ...]) -> None:
+    """A forked part: what every share needs (families, offsets, provenance, metadata, draw, save), inherited."""
+    global _WORK
+    _WORK = work
+
+
+def handle(job: tuple[list[int], str]) -> None:
+    """Draw the share ``job[0]`` into the PDF ``job[1]``."""
+    families, offsets, provenance, metadata, draw, save = _WORK
+    _draw(families, job[0], offsets, provenance, Path(job[1]), metadata, draw, save)
 
 
 def merge(parts: Sequence[tuple[Path, Sequence[int]]], path: Path, metadata: dict[str, Any]) -> int:
@@ -103,24 +101,20 @@ def write_parallel(path: str | Path, families: Sequence[Any], provenance: Any, m
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{path.name}.parts-", dir=path.parent) as tmp:
         files = [Path(tmp) / f"part{k}.pdf" for k in range(len(shares))]
-        ctx = mp.get_context("fork")
-        children = [ctx.Process(target=_child, args=(families, share, offsets, provenance, f, metadata, draw, save),
-                                daemon=True) for share, f in zip(shares, files, strict=True)]
+        work = (families, offsets, provenance, metadata, draw, save)
+        children = [WorkerProcess(SERVER, work, fork=True) for _ in shares]
         try:
-            for child in children:
-                child.start()
-            for child in children:
-                child.join()
+            for child, share, f in zip(children, shares, files, strict=True):
+                child.submit((share, str(f)))
+            outcomes = [child.collect() for child in children]
         finally:
             for child in children:
-                if child.is_alive():
-                    child.kill()
-                    child.join()
-        for child, share, f in zip(children, shares, files, strict=True):
-            if child.exitcode != 0:  # drawn here: the same pages, or the failure with its traceback
+                child.kill()
+        for out, share, f in zip(outcomes, shares, files, strict=True):
+            if not out.finished:  # drawn here: the same pages, or the failure with its traceback
                 _draw(families, share, offsets, provenance, f, metadata, draw, save)
         pages = [[offsets[i] + j for i in share for j in range(len(families[i].titles))] for share in shares]
         return merge(list(zip(files, pages, strict=True)), path, metadata)
 
 
-__all__ = ["MAX_PARTS", "can_fork", "merge", "share_out", "write_parallel"]
+__all__ = ["MAX_PARTS", "merge", "share_out", "write_parallel"]

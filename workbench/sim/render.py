@@ -1,29 +1,22 @@
 """Offscreen MuJoCo frames of a trace: the report's filmstrip and ``--video`` MP4s.
 
-MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is first imported,
-so frames are rendered in a child process started with the backend set:
-``python -m workbench.sim.render JOB.json`` (``MUJOCO_GL`` in its environment).  On a CPU-only
-Linux machine ``egl`` (Mesa's ``libEGL``) and ``osmesa`` (Debian package ``libosmesa6``) both
-work; :func:`candidate_backends` lists the ones to try, the user's ``MUJOCO_GL`` first.
-
-A render job (JSON) names a trace (``.npz`` from :meth:`workbench.sim.trace.Trace.save`), the
-times of the still frames and where they go (``.npz``: ``times``, ``frames``, ``present``),
-and optionally an MP4.  The child exits with :data:`EXIT_NO_GL` and one line on stderr when
-no GL context can be made, so the caller can try the next backend.  One child may take several
-jobs (``python -m workbench.sim.render JOB.json ...``: one interpreter, one GL context and one
-scene per frame size for all of them); a job that fails leaves its one-line reason in
-:func:`error_path` and the others go on.  A child may also be started before its jobs exist
-and take them as they come (:func:`serve`; the comparison's :mod:`workbench.compare.rendering`).
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when ``mujoco`` is first imported, so
+frames are rendered in a child started with the backend set: a render child
+(:func:`worker`, a :class:`~workbench.worker.WorkerProcess` serving this module) makes its GL
+context and default scene once (:func:`setup`), then renders one :class:`RenderJob` after
+another (:func:`handle`): a trace (``.npz`` from :meth:`workbench.sim.trace.Trace.save`), the
+times of its still frames (returned to the parent) and optionally an MP4.  On a CPU-only Linux
+machine ``egl`` (Mesa's ``libEGL``) and ``osmesa`` (Debian package ``libosmesa6``) both work;
+:func:`candidate_backends` lists the ones to try, the user's ``MUJOCO_GL`` first: a child that
+cannot make a GL context fails its set-up, naming the backend, and the caller tries the next.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
-import sys
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +24,6 @@ import numpy as np
 
 #: backends that render without a display on Linux, in the order they are tried
 BACKENDS = ("egl", "osmesa")
-#: exit code of the render child when no OpenGL context could be created
-EXIT_NO_GL = 3
 #: ``swing``: a free camera looking along +y (like the model's ``side`` camera) framed so the
 #: suspension point and a swing of +-1 rad stay in view; any camera name in the MJCF also works
 CAMERA = "swing"
@@ -58,13 +49,6 @@ class RenderJob:
     fps: int = 30
     camera: str = CAMERA
     model: str | None = None
-
-    def write(self, path: Path) -> None:
-        path.write_text(json.dumps(asdict(self)))
-
-    @classmethod
-    def read(cls, path: Path) -> RenderJob:
-        return cls(**json.loads(Path(path).read_text()))
 
 
 def candidate_backends() -> list[str]:
@@ -94,55 +78,46 @@ def _env(backend: str) -> dict[str, str]:
     return env
 
 
-def start(job_path: Path | Sequence[Path], backend: str) -> subprocess.Popen:
-    """Start the render child for ``job_path`` (or several jobs, in one child) with ``MUJOCO_GL=backend``."""
-    paths = [job_path] if isinstance(job_path, (str, Path)) else list(job_path)
-    return subprocess.Popen([sys.executable, "-m", "workbench.sim.render", *map(str, paths)], env=_env(backend),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+#: the server module of a render child (:class:`~workbench.worker.WorkerProcess`)
+SERVER = "workbench.sim.render"
 
 
-def serve(backend: str, stderr: Any) -> subprocess.Popen:
-    """Start a serving render child (:data:`SERVE`) with ``MUJOCO_GL=backend``; its stderr goes to ``stderr``
-    (a file: a pipe nobody reads until the end could fill)."""
-    return subprocess.Popen([sys.executable, "-m", "workbench.sim.render", SERVE], env=_env(backend),
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=stderr, text=True, bufsize=1)
+def worker(backend: str, start_limit_s: float = 120.0) -> Any:
+    """A render child (not started) with ``MUJOCO_GL=backend``: :func:`setup` makes its GL context, then it
+    takes :class:`RenderJob` s (:func:`handle`).  Its output is discarded (a GL library's warnings)."""
+    from workbench.worker import WorkerProcess
 
-
-def error_path(job_path: str | Path) -> Path:
-    """Where a child that ran several jobs leaves the one-line reason of one that failed."""
-    return Path(job_path).with_suffix(".error")
-
-
-def last_line(text: str | None) -> str:
-    """The last non-empty line of a child's stderr (its one-line reason)."""
-    lines = [ln.strip() for ln in (text or "").splitlines() if ln.strip()]
-    return lines[-1] if lines else "no message"
+    return WorkerProcess(SERVER, env=_env(backend), start_limit_s=start_limit_s,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def render_job(job: RenderJob, backends: Sequence[str] | None = None, timeout_s: float = 300.0) -> str:
-    """Run ``job`` in a child, trying each backend in turn; return the one that worked.
+    """Run ``job`` in a render child, trying each backend in turn; return the one that worked.
 
-    Raises :class:`RenderUnavailable` with every backend's reason when none could render.
+    The stills go to ``job.frames_out`` (``.npz``: ``times``, ``frames``, ``present``, ``q``).  Raises
+    :class:`RenderUnavailable` with every backend's reason when none could render.
     """
-    import tempfile
-
     reasons = []
-    with tempfile.TemporaryDirectory() as tmp:
-        job_path = Path(tmp) / "job.json"
-        job.write(job_path)
-        for backend in backends or candidate_backends():
-            proc = start(job_path, backend)
-            try:
-                _, err = proc.communicate(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.communicate()
-                reasons.append(f"{backend}: timed out after {timeout_s:.0f} s")
-                continue
-            if proc.returncode == 0:
-                return backend
-            reasons.append(f"{backend}: {last_line(err)}")
+    for backend in backends or candidate_backends():
+        with worker(backend, start_limit_s=timeout_s) as child:
+            out = child.run(job, timeout_s)
+        if out.finished:
+            if job.frames_out and out.value is not None:
+                save_stills(job.frames_out, out.value)
+            return backend
+        reasons.append(f"{backend}: {out.detail}")
     raise RenderUnavailable("; ".join(reasons))
+
+
+def save_stills(path: str | Path, stills: dict[str, np.ndarray]) -> None:
+    """The stills of :func:`handle` as an ``.npz`` at ``path`` (atomically)."""
+    import io
+
+    from workbench.io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **stills)
+    atomic_write_bytes(Path(path), buf.getvalue())
 
 
 # ---------------------------------------------------------------------------- the child
@@ -219,30 +194,18 @@ class _Scenes:
         self.scenes.clear()
 
 
-def _stills(job: RenderJob, t: np.ndarray, q: np.ndarray, scenes: _Scenes | None = None) -> None:
-    from workbench.io import atomic_write_bytes
-
+def _stills(job: RenderJob, t: np.ndarray, q: np.ndarray, scenes: _Scenes) -> dict[str, np.ndarray]:
+    """The frames at ``job.times`` (``present``: where the trace reaches them) and the poses drawn."""
     idx = frame_indices(t, job.times)
     frames = np.zeros((len(idx), job.height, job.width, 3), np.uint8)
     present = np.array([i is not None for i in idx])
     if any(present):
-        own = scenes is None
-        scenes = scenes or _Scenes()
-        try:
-            scene = scenes.get(job.model, job.width, job.height, job.camera)
-            for j, i in enumerate(idx):
-                if i is not None:
-                    frames[j] = scene.frame(q[i])
-        finally:
-            if own:
-                scenes.close()
-    import io as _io
-
-    buf = _io.BytesIO()
-    # uncompressed: a scratch file the comparison reads back at once (compressing it cost 0.16 s a run)
-    np.savez(buf, times=np.asarray(job.times, float), frames=frames, present=present,
-                        q=np.array([q[i] if i is not None else np.full(q.shape[1], np.nan) for i in idx]))
-    atomic_write_bytes(Path(job.frames_out), buf.getvalue())  # type: ignore[arg-type]
+        scene = scenes.get(job.model, job.width, job.height, job.camera)
+        for j, i in enumerate(idx):
+            if i is not None:
+                frames[j] = scene.frame(q[i])
+    return {"times": np.asarray(job.times, float), "frames": frames, "present": present,
+            "q": np.array([q[i] if i is not None else np.full(q.shape[1], np.nan) for i in idx])}
 
 
 def _video(job: RenderJob, t: np.ndarray, q: np.ndarray) -> None:
@@ -270,87 +233,34 @@ def _video(job: RenderJob, t: np.ndarray, q: np.ndarray) -> None:
         tmp.unlink(missing_ok=True)
 
 
-#: ``python -m workbench.sim.render -``: the jobs' paths come on stdin, one a line, until it closes
-SERVE = "-"
-#: what a serving child writes on stdout: once it can render, then after each job (its path follows);
-#: and the line on its stdin that ends it (as EOF does)
-READY, DONE, END = "ready", "done", "end"
+_SCENES: _Scenes | None = None
 
 
-def _job_paths(argv: list[str]) -> Any:
-    """The job paths of ``argv``, or, serving (``argv == [SERVE]``), each line of stdin as it comes."""
-    if argv != [SERVE]:
-        yield from argv
-        return
-    for line in sys.stdin:
-        if line.strip() == END:
-            return
-        if line.strip():
-            yield line.strip()
-
-
-def child_main(argv: list[str]) -> int:
-    """Entry of ``python -m workbench.sim.render JOB.json [JOB.json ...]``, or ``... -`` (serving).
-
-    One job: exit code 0, or 1 with its one-line reason on stderr.  Several: each in turn, a
-    failure's reason written to its :func:`error_path` (and the last one on stderr, exit code 1).
-    Either way :data:`EXIT_NO_GL` when no GL context can be made (nothing was rendered).
-
-    Serving (:data:`SERVE`): the child starts before there is anything to render -- the imports,
-    the GL context and the default scene with its first frame, about a second, done while the
-    episodes run -- writes :data:`READY` on stdout, then takes the job paths from stdin as they
-    come, writing ``done PATH`` after each (a failure's reason in its :func:`error_path`), and
-    exits at the line :data:`END` (or when stdin closes).
-    """
-    if not argv:
-        sys.stderr.write("usage: python -m workbench.sim.render JOB.json [JOB.json ...] | -\n")
-        return 2
-    serving = argv == [SERVE]
-    jobs = {} if serving else {a: RenderJob.read(Path(a)) for a in argv}
-    scenes = _Scenes()
+def setup(payload: Any = None) -> None:
+    """A render child's set-up: the GL context, the default scene and its first frame (shaders, buffers),
+    made before any job.  Raises, naming ``MUJOCO_GL``, where no GL context can be made."""
+    global _SCENES
+    _SCENES = _Scenes()
     try:
-        import mujoco
-
-        if serving:  # the probe is the default scene and its first frame (shaders, buffers), made before any job
-            default = RenderJob(trace="")
-            scene = scenes.get(default.model, default.width, default.height, default.camera)
-            scene.frame(scene.model.qpos0)
-        else:
-            probe = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
-            mujoco.Renderer(probe, 8, 8).close()
-    except Exception as exc:  # any GL failure: say which and let the caller try another backend
-        scenes.close()
-        backend = os.environ.get("MUJOCO_GL", "")
+        default = RenderJob(trace="")
+        scene = _SCENES.get(default.model, default.width, default.height, default.camera)
+        scene.frame(scene.model.qpos0)
+    except Exception as exc:  # any GL failure: say which, and the caller tries another backend
+        _SCENES.close()
         msg = " ".join(str(exc).split()) or type(exc).__name__
-        sys.stderr.write(f"MUJOCO_GL={backend}: {type(exc).__name__}: {msg}\n")
-        return EXIT_NO_GL
-    from workbench.sim.trace import Trace  # (imports mujoco: after the backend's probe above)
+        raise RuntimeError(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: {type(exc).__name__}: {msg}") from None
 
-    failed = None
-    try:
-        if serving:
-            print(READY, flush=True)
-        for path in _job_paths(argv):
-            try:
-                job = jobs[path] if path in jobs else RenderJob.read(Path(path))
-                tr = Trace.load(job.trace)  # either layout (a compact trace's columns are encoded)
-                t, q = tr.t, tr.q
-                if job.frames_out:
-                    _stills(job, t, q, scenes)
-                if job.video_out:
-                    _video(job, t, q)
-            except Exception as exc:  # one line for the report
-                failed = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-                if serving or len(jobs) > 1:
-                    error_path(path).write_text(failed + "\n")
-            if serving:
-                print(f"{DONE} {path}", flush=True)
-    finally:
-        scenes.close()
-    if failed is not None:
-        sys.stderr.write(failed + "\n")
-        return 1
-    return 0
+
+def handle(job: RenderJob) -> dict[str, np.ndarray] | None:
+    """Render ``job``: its stills (:func:`_stills`, where it asks for any) and its MP4 (``video_out``)."""
+    from workbench.sim.trace import Trace  # (imports mujoco: after the backend's set-up)
+
+    assert _SCENES is not None
+    tr = Trace.load(job.trace)  # either layout (a compact trace's columns are encoded)
+    stills = _stills(job, tr.t, tr.q, _SCENES) if job.times else None
+    if job.video_out:
+        _video(job, tr.t, tr.q)
+    return stills
 
 
 def describe_backend(backend: str) -> str:
@@ -361,5 +271,8 @@ def describe_backend(backend: str) -> str:
 
 
 
-if __name__ == "__main__":  # pragma: no cover - the child process
-    raise SystemExit(child_main(sys.argv[1:]))
+if __name__ == "__main__":  # pragma: no cover - the child: this module by its own name (its job class)
+    from workbench.sim import render as _render
+    from workbench.worker import serve
+
+    serve(_render.setup, _render.handle)

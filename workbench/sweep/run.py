@@ -49,7 +49,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
-from workbench.errors import UsageError
+from workbench.errors import UsageError, one_line
 from workbench.scenario import Scenario
 from workbench.sweep.cache import (
     FOLDER_MAX_FILES,
@@ -78,11 +78,6 @@ NOT_RUN_AFTER = ("crashed", "timeout")
 
 class SweepInterrupted(KeyboardInterrupt):
     """Ctrl-C or SIGTERM during a sweep: what finished is in the cache; the message says how much."""
-
-
-def one_line(exc: BaseException) -> str:
-    """An exception's message on one line (its type where it has none)."""
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 # ---------------------------------------------------------------------------------------- references
@@ -336,7 +331,8 @@ def probe_scheduler(address: str, timeout: float) -> None:
         raise UsageError(f"--scheduler {address!r}: cannot connect within {timeout:g} s (nothing answered as a "
                          "Dask scheduler there); is a Dask scheduler running there?") from None
     except Exception as exc:  # OSError, a comm error: the address does not answer
-        raise UsageError(f"--scheduler {address!r}: cannot connect within {timeout:g} s ({one_line(exc)}); "
+        why = one_line(exc, typed=False)
+        raise UsageError(f"--scheduler {address!r}: cannot connect within {timeout:g} s ({why}); "
                          "is a Dask scheduler running there?") from None
     kind = info.get("type") if isinstance(info, dict) else None
     if kind != "Scheduler":
@@ -379,7 +375,7 @@ def dask_client(config: SweepConfig, specs: tuple[str, ...], stream: TextIO) -> 
                 client = Client(address, timeout=config.connect_timeout_s, set_as_default=False)
             except Exception as exc:  # OSError, TimeoutError, a comm error: the address does not answer
                 raise UsageError(f"--scheduler {address!r}: cannot connect within {config.connect_timeout_s:g} s "
-                                 f"({one_line(exc)}); is a Dask scheduler running there?") from None
+                                 f"({one_line(exc, typed=False)}); is a Dask scheduler running there?") from None
             what = f"the Dask scheduler at {address}"
             try:
                 client.wait_for_workers(1, timeout=config.connect_timeout_s)
@@ -399,7 +395,8 @@ def dask_client(config: SweepConfig, specs: tuple[str, ...], stream: TextIO) -> 
             try:
                 client.register_plugin(Preload(specs, quiet=cluster is not None), name=Preload.name)
             except Exception as exc:
-                raise UsageError(f"the Dask workers could not load the workbench: {one_line(exc)}") from None
+                why = one_line(exc, typed=False)
+                raise UsageError(f"the Dask workers could not load the workbench: {why}") from None
             yield client, what
         finally:
             _close(client, cluster)
@@ -517,8 +514,8 @@ def run_episodes(config: SweepConfig, todo: list[PlannedEpisode], cache: ResultC
                         try:
                             res = fut.result()
                         except Exception as exc:  # the Dask worker died, or the task could not run
-                            m = EpisodeMetrics.failed(e.reference.name, e.scenario, "crashed",
-                                                      f"the episode's task failed: {one_line(exc)}", PAPER_AMPLITUDE)
+                            why = f"the episode's task failed: {one_line(exc, typed=False)}"
+                            m = EpisodeMetrics.failed(e.reference.name, e.scenario, "crashed", why, PAPER_AMPLITUDE)
                             res = {"metrics": m.to_dict(), "cacheable": False}
                         keep(e, res)
                         bar.update(1)

@@ -12,9 +12,9 @@ Two kinds of child serve these jobs:
   are made of;
 * an **episode child** per Dask worker thread (:class:`~workbench.sweep.tasks.Preload` starts it):
   its setup imports the simulator and the metrics, loads the compiled kernels
-  (:func:`~workbench.compare.warmup.warm_up`) and constructs every reference of the sweep once
+  (:func:`~workbench.sim.warmup.warm_up`) and constructs every reference of the sweep once
   into :data:`_MADE`; each :class:`RunEpisode` gets a deep copy of the untouched instance
-  (:func:`~workbench.compare.children.fresh_reference`).
+  (:func:`~workbench.analysis.episode.fresh_reference`).
 
 An exception a reference raises is part of the answer (the episode's status ``failed``, the
 reset's ``error``); the child lives on.
@@ -27,6 +27,8 @@ import os
 import sys
 from dataclasses import dataclass
 from typing import Any
+
+from workbench.errors import one_line
 
 #: statuses of an episode that ran to its end or stopped on its own (deterministic given the key)
 CACHEABLE = ("ok", "diverged", "singular")
@@ -95,11 +97,6 @@ def host_process() -> Any:
     return WorkerProcess(SERVER, Setup(warm=False, construct=False), ignore_sigint=True)
 
 
-def one_line(exc: BaseException) -> str:
-    """An exception's message on one line (its type where it has none)."""
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 class _Null:
     """A stream that swallows the warm-up's notice (a child has no terminal of its own)."""
 
@@ -118,13 +115,13 @@ def setup(s: Setup | None) -> None:
     if s.warm:
         import workbench.analysis.metrics  # noqa: F401
         import workbench.sim.runner  # noqa: F401
-        from workbench.compare.warmup import warm_up
         from workbench.scenario import Scenario
+        from workbench.sim.warmup import warm_up
 
         with unwatched():  # no thread of ours while it may fork its helper
             warm_up(Scenario(), stream=_Null())  # the kernels (numba's on-disk cache), once per process
     if s.construct:
-        from workbench.compare.children import fresh_reference
+        from workbench.analysis.episode import fresh_reference
 
         for spec in s.specs:
             try:
@@ -158,16 +155,16 @@ def handle(job: Any) -> Any:
 
 def warm(job: WarmUp) -> str | None:
     """Load the kernels here (:class:`WarmUp`); the error of bad input, else ``None``."""
-    from workbench.compare.warmup import warm_up
     from workbench.errors import UsageError
     from workbench.scenario import Scenario
+    from workbench.sim.warmup import warm_up
     from workbench.worker import unwatched
 
     try:
-        with unwatched():  # no thread of ours: a cold cache's compile forks a helper (workbench.compare.warmup)
+        with unwatched():  # no thread of ours: a cold cache's compile forks a helper (workbench.sim.warmup)
             warm_up(Scenario.from_dict(job.base), sys.stderr)
     except UsageError as exc:
-        return one_line(exc)
+        return one_line(exc, typed=False)
     return None
 
 
@@ -183,9 +180,9 @@ def construct(job: Construct) -> dict[str, Any]:
             cls = refmod.resolve(job.spec)
             instance = refmod.make(job.spec)
         except UsageError as exc:
-            return {"error": one_line(exc), "usage": True}
+            return {"error": one_line(exc, typed=False), "usage": True}
         except Exception as exc:
-            return {"error": one_line(exc), "usage": False}
+            return {"error": one_line(exc, typed=False), "usage": False}
     _HELD[job.spec] = instance
     _one_thread()
     modules = user_module_files(set(sys.modules) - before)
@@ -216,53 +213,18 @@ def reset(job: Reset) -> dict[str, Any]:
                 instance = _HELD[job.spec] = refmod.make(job.spec)
             instance.reset(Scenario.from_dict(job.scenario))
         except Exception as exc:  # its episode reports it; the key still says what it read
-            error = one_line(exc)
+            error = one_line(exc, typed=False)
     return {"files": reads.files, "modules": sorted(user_module_files(set(sys.modules) - before)), "error": error}
 
 
 def run_episode(job: RunEpisode) -> dict[str, Any]:
-    """Run one episode; its metrics (``EpisodeMetrics.to_dict``) and whether it may be cached.
-
-    An exception (the reference's, or a bad scenario's) becomes status ``failed`` with a one-line
-    reason (its file and line), which is not cached: a missing artefact the user may add.
-    """
-    from workbench.analysis.metrics import EpisodeMetrics, episode_metrics
-    from workbench.compare.children import fresh_reference
-    from workbench.compare.children import one_line as where_line
-    from workbench.paper import PAPER_AMPLITUDE
+    """Run one episode (:func:`~workbench.analysis.episode.measure`); its metrics (``EpisodeMetrics.to_dict``)
+    and whether they may be cached (a ``failed`` one is not: a missing artefact the user may add)."""
+    from workbench.analysis.episode import measure
     from workbench.scenario import Scenario
-    from workbench.sim.runner import Episode
 
-    sc = Scenario.from_dict(job.scenario)
-    try:
-        try:
-            ref = fresh_reference(job.spec, _MADE)
-        except Exception as exc:  # its constructor raised: said as the comparison says it, where it can
-            m = EpisodeMetrics.failed(job.name, sc, "failed", _construction_failure(exc, job.spec, job.name),
-                                      PAPER_AMPLITUDE)
-            return {"metrics": m.to_dict(), "cacheable": False}
-        episode = Episode(sc)
-        trace = episode.run(ref, job.name)
-        if not len(trace.t):  # it ended before its first step (the reference raised at once): no numbers
-            m = EpisodeMetrics.failed(job.name, sc, trace.status, trace.reason, PAPER_AMPLITUDE)
-        else:
-            m = episode_metrics(trace, sc, job.name, episode.plant.dt, amplitude=PAPER_AMPLITUDE)
-    except Exception as exc:  # a reference may fail in any way: recorded, the others run on
-        m = EpisodeMetrics.failed(job.name, sc, "failed", where_line(exc), PAPER_AMPLITUDE)
+    m, _ = measure(job.spec, job.name, Scenario.from_dict(job.scenario), _MADE)
     return {"metrics": m.to_dict(), "cacheable": m.status in CACHEABLE}
-
-
-def _construction_failure(exc: BaseException, spec: str, name: str) -> str:
-    """One line for a constructor that raised (the comparison's wording where it has one)."""
-    from workbench.compare import children
-
-    said = getattr(children, "construction_failure", None)
-    if said is not None:
-        try:
-            return said(exc, spec, name)
-        except Exception:  # its own wording failed: the exception itself
-            pass
-    return children.one_line(exc)
 
 
 if __name__ == "__main__":  # the child: this module by its own name (its job classes are the parent's)

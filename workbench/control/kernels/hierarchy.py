@@ -424,7 +424,7 @@ def late_callees() -> list[tuple[Any, tuple[Any, ...]]]:
 
     A cold compile of :func:`control` compiles its callees as its type inference reaches them, one
     after the other; the warm-up's helper process compiles these meanwhile
-    (``workbench.compare.warmup``), so that ``control`` finds them in numba's disk cache when it
+    (``workbench.sim.warmup``), so that ``control`` finds them in numba's disk cache when it
     gets there (~3.5 s of its ~10 s cold compile here).  In ``control``'s order, each is done
     before ``control`` needs it; one more from the front (``task1_jacobians``) and the helper fell
     behind on the last.  The types are those of the call sites above: C-contiguous arrays and the

@@ -1,19 +1,19 @@
-"""Compile the closed loop's numba kernels once, in the comparison's process, before the episodes fork.
+"""Compile the closed loop's numba kernels once, in the comparison's process, before its children fork.
 
 The kernels are compiled on their first call (``cache=True``: numba keeps them under
 ``__pycache__``, so "once per machine" and per change of their source).  Done in each episode
 it would be timed as the episode's own wall time, by every episode at once; done here, by a
 few steps of the closed loop on the comparison's base scenario, the forked children inherit
 the compiled code.  A cold cache is told by timing: loading compiled kernels takes a fraction
-of a second, compiling them tens of seconds, so the notice is printed only past
+of a second, compiling them many seconds, so the notice is printed only past
 :data:`NOTICE_AFTER_S`.
 
 On a cold cache the compile is split over two processes: this one compiles the controller's
-kernel (:func:`_compile_controller`: one step of the fast controller, ~10 s cold), while a forked
-helper compiles the callees that kernel reaches last
-(:func:`~workbench.control.kernels.hierarchy.late_callees`, ~3.5 s: the parent's compile then
-loads them from numba's disk cache) and the loop's own kernels -- the compiled shaping, the
-record, the divergence check (~2 s cold) -- by a few steps under the clear controller, which
+kernel (:func:`_compile_controller`: one step of the fast controller), while a forked helper
+(this module, served by a :class:`~workbench.worker.WorkerProcess`) compiles the callees that
+kernel reaches last (:func:`~workbench.control.kernels.hierarchy.late_callees`: the parent's
+compile then loads them from numba's disk cache) and the loop's own kernels -- the compiled
+shaping, the record, the divergence check -- by a few steps under the clear controller, which
 does not touch the fast controller's kernel.  Then the warm-up steps run here and load what the
 helper cached.  Each kernel is still compiled once; one that the helper did not finish in time
 is compiled here.
@@ -21,13 +21,12 @@ is compiled here.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 import sys
 import threading
 from typing import Any, TextIO
 
 from workbench.scenario import Scenario
+from workbench.worker import WorkerProcess, can_fork
 
 NOTICE = "compiling kernels, once per machine ..."
 #: a warm-up still running after this long is compiling [s] (loading from a warm cache takes ~0.3 s)
@@ -66,61 +65,55 @@ def _compile_controller(base: Scenario) -> None:
     loop.step(TaskReference.elbows(float(q[Q5]), float(q[Q7])))
 
 
-def _helper(base: Scenario) -> None:
-    """The forked helper: the controller kernel's last callees, then the loop's kernels under the clear
-    controller (exit code 0 when done)."""
-    from workbench.compare.children import _quiet_child
+#: this module, as :class:`~workbench.worker.WorkerProcess` names it (the helper's server)
+SERVER = "workbench.sim.warmup"
+
+
+def setup(payload: Any = None) -> None:
+    """The helper needs nothing beyond what it inherited through the fork."""
+
+
+def handle(base: Scenario) -> None:
+    """The helper's one job: the controller kernel's last callees, then the loop's kernels under the clear
+    controller."""
     from workbench.control.kernels.hierarchy import late_callees
 
-    _quiet_child()
-    try:
-        for kernel, signature in late_callees():  # in the order the parent's compile reaches them, ahead of it
-            kernel.compile(signature)
-        _run_steps(base, impl="clear")
-    except BaseException:
-        os._exit(1)
+    for kernel, signature in late_callees():  # in the order the parent's compile reaches them, ahead of it
+        kernel.compile(signature)
+    _run_steps(base, impl="clear")
 
 
-def _cached(kernels: tuple[Any, ...]) -> bool:
-    """Whether numba's disk cache holds each of ``kernels`` for its current source (numba's own index;
-    ``False`` where that cannot be read)."""
-    try:
-        return all(bool(k._cache._cache_file._load_index()) for k in kernels)
-    except Exception:  # another numba: take the cache for cold (a helper costs ~0.3 s, never a result)
-        return False
-
-
-def _start_helper(base: Scenario, own_threads: int = 1) -> Any:
-    """The helper process, forked where the loop's kernels are not cached yet (else ``None``).
+def start_helper(base: Scenario, own_threads: int = 1) -> WorkerProcess | None:
+    """The helper, forked and given its job where the loop's kernels are not cached yet (else ``None``).
 
     Not from a process running threads of others (a Dask worker's, say; ``own_threads``: this
     warm-up's notice timer): a fork copies their locks in whatever state they are.
     """
     from workbench.control.kernels.hierarchy import control
+    from workbench.numba_compat import cached
     from workbench.references.shaping import compiled_shaper_step
     from workbench.sim.closed_loop import _diverged, _record
 
-    if "fork" not in mp.get_all_start_methods() or threading.active_count() > 1 + own_threads:
+    if not can_fork() or threading.active_count() > 1 + own_threads:
         return None
-    if _cached((control, _record, compiled_shaper_step(), _diverged)):
+    if all(cached(k) for k in (control, _record, compiled_shaper_step(), _diverged)):
         return None
-    proc = mp.get_context("fork").Process(target=_helper, args=(base,), daemon=True)
-    proc.start()
-    return proc
+    helper = WorkerProcess(SERVER, fork=True)
+    helper.submit(base, HELPER_WAIT_S)
+    return helper
 
 
 def _compile(base: Scenario) -> None:
     """The controller's kernel here, the loop's in a helper where they are not cached, then the warm-up steps."""
-    helper = _start_helper(base, own_threads=1)
+    helper = start_helper(base, own_threads=1)
     try:
         _compile_controller(base)
         if helper is not None:
-            helper.join(HELPER_WAIT_S)
+            helper.collect()  # (within its time limit, HELPER_WAIT_S)
         _run_steps(base)
     finally:
-        if helper is not None and helper.is_alive():
+        if helper is not None:
             helper.kill()
-            helper.join()
 
 
 def warm_up(base: Scenario, stream: TextIO | None = None, notice_after_s: float = NOTICE_AFTER_S) -> None:
