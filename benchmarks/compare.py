@@ -105,7 +105,7 @@ t = pc(); importlib.import_module("workbench.cli.main").build_parser(); T["cli"]
 t = pc()
 import workbench.compare.runner, workbench.sim.runner, workbench.analysis.metrics
 T["core"] = pc() - t
-from workbench.compare.config import DEFAULT_REFERENCES
+from workbench.results.compare import DEFAULT_REFERENCES
 from workbench.compare.references import resolve_references
 t = pc(); resolve_references(DEFAULT_REFERENCES); T["references"] = pc() - t
 t = pc(); import workbench.report.build; T["report"] = pc() - t
@@ -286,7 +286,7 @@ def trace_io(traces: list[Path], tmp: Path) -> dict[str, Any]:
     """Load each trace and save it again as the comparison's children do (its default layout)."""
     import inspect
 
-    from workbench.compare.config import CompareConfig
+    from workbench.results.compare import CompareConfig
     from workbench.sim.trace import Trace
 
     # the layout compare writes by default (compact unless full_traces; older versions: the only one)

@@ -210,9 +210,9 @@ def test_a_run_whose_every_episode_fails_leaves_no_new_folder(refs, tmp_path, st
 # ------------------------------------------------------------------------------ row 7: the sweep a comparison reads
 def sweep_result(path: Path, duration_s: float = 0.2, score: object = 0.5, model: str | None = None) -> Path:
     """A sweep result as ``workbench sweep`` writes it (the parts a comparison reads)."""
+    from workbench.io import model_digest
+    from workbench.results.sweep import SWEEP_FORMAT
     from workbench.scenario import Scenario
-    from workbench.sweep.cache import model_digest
-    from workbench.sweep.results import SWEEP_FORMAT
 
     path.parent.mkdir(parents=True, exist_ok=True)
     settings = {"base_scenario": Scenario(duration_s=duration_s).to_dict(), "model_sha256": model or model_digest()}

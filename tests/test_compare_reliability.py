@@ -222,8 +222,8 @@ def test_every_way_an_episode_ends_is_marked_and_nothing_computed_is_lost(refs, 
 
 def test_the_episode_time_limit_defaults_from_the_duration_and_is_an_option(tmp_path, capsys) -> None:
     from workbench.compare import CompareConfig
-    from workbench.compare.config import TIMEOUT_PER_SIM_S, TIMEOUT_STARTUP_S
     from workbench.scenario import Scenario
+    from workbench.timeouts import TIMEOUT_PER_SIM_S, TIMEOUT_STARTUP_S
 
     sc = Scenario(duration_s=15.0)
     assert CompareConfig().episode_limit_s(sc) == TIMEOUT_STARTUP_S + TIMEOUT_PER_SIM_S * 15.0
@@ -385,8 +385,8 @@ def test_close_angles_get_their_own_files_and_duplicates_are_refused(tmp_path, c
 
 
 def test_references_whose_names_slug_alike_get_their_own_files(tmp_path) -> None:
-    from workbench.compare.results import ReferenceInfo
     from workbench.compare.scheduler import Scheduler
+    from workbench.results.compare import ReferenceInfo
 
     cfg = config("a", q2_0=(0.1,))
     refs = [ReferenceInfo("a b", "x"), ReferenceInfo("a_b", "y"), ReferenceInfo("a:b", "z")]

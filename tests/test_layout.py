@@ -1,8 +1,10 @@
-"""The layout's rules, checked on the source: the import graph (module- and function-level imports)."""
+"""The layout's rules, checked on the source: the import graph (module- and function-level imports, those
+under ``TYPE_CHECKING`` too) between modules and between packages, and where numba's internals are read."""
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -35,8 +37,12 @@ def _graph() -> dict[str, set[str]]:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-                targets = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = m.split(".") if path.name == "__init__.py" else m.split(".")[:-1]
+                parts = (base[:len(base) - node.level + 1] if node.level else []) + (
+                    [node.module] if node.module else [])
+                module = ".".join(parts)
+                targets = [module] + [f"{module}.{a.name}" for a in node.names]
             else:
                 continue
             for t in targets:
@@ -76,10 +82,117 @@ def test_workbench_never_imports_baselines() -> None:
 
 
 def test_report_imports_no_physics() -> None:
-    """The report reads results (``compare.results``, analysis types); it never reaches the physics."""
+    """The report reads results (``workbench.results``, analysis types); it never reaches the physics."""
     physics = ("workbench.plant", "workbench.control", "workbench.sim")
     edges = _graph()
     readers = [m for m in edges if m.startswith("workbench.report")]
-    bad = sorted(f"{m} -> {w}" for m in readers for w in edges[m]
-                 if w.startswith(physics) or (w.startswith("workbench.compare") and w != "workbench.compare.results"))
+    bad = sorted(f"{m} -> {w}" for m in readers for w in edges[m] if w.startswith(physics))
     assert not bad, bad
+
+
+# ---------------------------------------------------------------------------------------- packages
+def _package(module: str) -> str:
+    """``workbench.compare.runner`` -> ``workbench.compare``; a top-level module (``workbench.io``) stands for
+    itself, and so does a top-level package (``baselines``)."""
+    parts = module.split(".")
+    return ".".join(parts[:2]) if len(parts) > 2 or _modules()[module].name == "__init__.py" else module
+
+
+def _package_edges() -> dict[str, dict[str, list[str]]]:
+    """``{package: {package it imports: [the module edges that make it]}}`` (a package's own edges left out)."""
+    out: dict[str, dict[str, list[str]]] = {}
+    for m, ws in _graph().items():
+        for w in ws:
+            a, b = _package(m), _package(w)
+            if a != b:
+                out.setdefault(a, {}).setdefault(b, []).append(f"{m} -> {w}")
+    return out
+
+
+#: sweep/server.py runs the warm-up and builds references through workbench.compare (warmup, children) until
+#: those move to workbench.sim: the one edge between the two peers, known and to be removed.  Delete the entries
+#: (and this comment) when the move lands.
+LEAD_PENDING_SWEEP_SERVER_EDGES = {
+    ("workbench.sweep.server", "workbench.compare.warmup"),
+    ("workbench.sweep.server", "workbench.compare.children"),
+    ("workbench.sweep.server", "workbench.compare"),  # ``from workbench.compare import children``
+}
+
+
+def test_no_cycles_between_packages() -> None:
+    """No ``workbench.X`` imports ``workbench.Y`` while ``Y`` imports ``X``, through any of their modules and
+    any number of packages between (``compare -> report -> compare`` as much as ``compare <-> report``)."""
+    edges = _package_edges()
+    state: dict[str, int] = {}
+
+    def visit(p: str, stack: list[str]) -> None:
+        state[p] = 1
+        for q in edges.get(p, {}):
+            if state.get(q) == 1:
+                ring = stack[stack.index(q):] + [q]
+                why = "; ".join(edges[a][b][0] for a, b in zip(ring, ring[1:], strict=False))
+                raise AssertionError(f"package cycle: {' -> '.join(ring)} ({why})")
+            if q not in state:
+                visit(q, stack + [q])
+        state[p] = 2
+
+    for p in sorted(edges):
+        if p not in state:
+            visit(p, [p])
+
+
+def test_the_report_imports_none_of_compare_sweep_or_the_command_line() -> None:
+    """The report draws results (``workbench.results``): it never imports what makes them, nor the CLI."""
+    makers = ("workbench.compare", "workbench.sweep", "workbench.cli")
+    bad = sorted(e for b, es in _package_edges().get("workbench.report", {}).items() if b in makers for e in es)
+    assert not bad, bad
+
+
+def test_compare_and_sweep_import_each_other_nowhere() -> None:
+    """The comparison and the sweep are peers: what both need (results, timeouts, tables, digests) lives below
+    both.  Only :data:`LEAD_PENDING_SWEEP_SERVER_EDGES` is allowed, until it moves."""
+    peers = {"workbench.compare": "workbench.sweep", "workbench.sweep": "workbench.compare"}
+    edges = _graph()
+    bad = sorted(f"{m} -> {w}" for m, ws in edges.items() for w in ws
+                 if _package(m) in peers and _package(w) == peers[_package(m)]
+                 and (m, w) not in LEAD_PENDING_SWEEP_SERVER_EDGES)
+    assert not bad, bad
+
+
+def test_the_package_checks_see_the_edges_they_judge() -> None:
+    """The checks above are not vacuous: the graph holds edges they would flag if they appeared."""
+    edges = _package_edges()
+    assert "workbench.results" in edges.get("workbench.report", {}), edges.get("workbench.report")
+    assert "workbench.report" in edges.get("workbench.compare", {})  # compare writes the PDF
+    assert {"workbench.compare", "workbench.sweep", "workbench.report"} <= set(edges.get("workbench.cli", {}))
+    known = {(m, w) for m, ws in _graph().items() for w in ws}
+    stale = sorted(LEAD_PENDING_SWEEP_SERVER_EDGES - known)
+    assert len(stale) < len(LEAD_PENDING_SWEEP_SERVER_EDGES), (
+        f"none of LEAD_PENDING_SWEEP_SERVER_EDGES exists any more ({stale}): delete the allow-list")
+
+
+# ---------------------------------------------------------------------------------------- numba's internals
+#: reads of numba's private names: its internal modules, its private attributes, a dispatcher's cache and overloads
+_PRIVATE_NUMBA = re.compile(r"numba\.core\b|numba\._(?!_)|\._cache\b|\.overloads\b")  # not numba.__version__
+COMPAT = "workbench/numba_compat.py"
+#: the warm-up still reads numba's cache index itself until it calls :func:`workbench.numba_compat.cached`:
+#: delete this entry (and its use below) when it does
+LEAD_PENDING_WARMUP_CACHED = "workbench/compare/warmup.py"
+
+
+def test_only_the_compat_module_reads_numbas_internals() -> None:
+    """Every private name of numba is read in :mod:`workbench.numba_compat`, behind a function saying what it relies
+    on (code, not comments or docstrings: names in the code's tokens)."""
+    import io
+    import tokenize
+
+    bad = []
+    for path in sorted(p for pkg in (*PACKAGES, "benchmarks") for p in (ROOT / pkg).rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel in (COMPAT, LEAD_PENDING_WARMUP_CACHED):
+            continue
+        tokens = tokenize.generate_tokens(io.StringIO(path.read_text()).readline)
+        code = " ".join(t.string for t in tokens if t.type in (tokenize.NAME, tokenize.OP))
+        code = code.replace(" . ", ".")
+        bad.extend(f"{rel}: {hit}" for hit in sorted(set(_PRIVATE_NUMBA.findall(code))))
+    assert not bad, f"read numba's internals through {COMPAT} instead: {bad}"

@@ -14,11 +14,10 @@ import pytest
 
 import workbench.sim.render as rendermod
 from workbench.analysis.metrics import EpisodeMetrics
-from workbench.compare.config import CompareConfig
 from workbench.compare.rendering import RenderPool
-from workbench.compare.results import EpisodeOutcome, ReferenceInfo, RenderSummary
 from workbench.paper import PAPER_AMPLITUDE
 from workbench.references import Hold
+from workbench.results.compare import CompareConfig, EpisodeOutcome, ReferenceInfo, RenderSummary
 from workbench.scenario import Scenario
 from workbench.sim.runner import Episode
 

@@ -12,7 +12,6 @@ import pytest
 
 from workbench.analysis.metrics import EpisodeMetrics
 from workbench.compare import CompareConfig, EpisodeOutcome, ReferenceInfo
-from workbench.compare.results import CompareResult, RenderSummary, RunSettings
 from workbench.report import build_pages, page_plan
 from workbench.report.figures import figure_set
 from workbench.report.format import colours, thrust_basis
@@ -20,6 +19,7 @@ from workbench.report.overlays import overlay_page
 from workbench.report.phase import PHASE_TITLE, first_swing, phase_pages, swing_constants, swing_phase
 from workbench.report.tables import THRUST_TABLE, table_pages
 from workbench.report.title import title_page
+from workbench.results.compare import CompareResult, RenderSummary, RunSettings
 from workbench.scenario import Scenario
 from workbench.sim.trace import COLUMNS, Trace
 

@@ -310,8 +310,8 @@ def test_episodes_go_longest_first_once_each_reference_has_shown_what_its_episod
     """The scheduler's order (one worker here): each reference's first episode in the plan's order, then the
     references whose episodes took longest, so that the run ends on its shortest episodes."""
     from workbench.compare import CompareConfig
-    from workbench.compare.results import ReferenceInfo
     from workbench.compare.scheduler import Scheduler, _Worker
+    from workbench.results.compare import ReferenceInfo
 
     took = {"a": 1.0, "b": 3.0, "c": 2.0}
     config = CompareConfig(references=tuple(took), q2_0=(0.1, 0.0), render=False, progress=False, analysis=False)

@@ -22,8 +22,8 @@ from types import SimpleNamespace
 import pytest
 
 from workbench.cli.main import main
+from workbench.results.sweep import NOMINAL, SweepRow, judge, scores
 from workbench.scenario import Scenario
-from workbench.sweep.results import NOMINAL, SweepRow, judge, scores
 
 GOALS = (0.5, 2.0, 2.0)
 

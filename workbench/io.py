@@ -1,11 +1,15 @@
-"""Atomic file output: results and reports are never left half-written."""
+"""Files: atomic output (results and reports are never left half-written), JSON- and CSV-safe values, digests."""
 
 from __future__ import annotations
 
+import csv
+import hashlib
+import io
 import json
+import math
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -70,6 +74,62 @@ def dumps(obj: Any) -> str:
 
 def atomic_write_json(path: str | Path, obj: Any) -> None:
     atomic_write_text(path, dumps(obj))
+
+
+# ---------------------------------------------------------------------- JSON- and CSV-safe values
+def sanitise(obj: Any) -> Any:
+    """JSON-safe copy: NaN and infinities become ``None``, numpy scalars Python numbers."""
+    if isinstance(obj, dict):
+        return {k: sanitise(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [sanitise(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return sanitise(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def csv_table(rows: Iterable[Mapping[str, Any]], first: Iterable[str] = ()) -> str:
+    """``rows`` (sanitised dicts) as CSV: the columns ``first``, then every other key in order of appearance;
+    ``None`` (a NaN, a missing key) as an empty cell."""
+    rows = list(rows)
+    keys: list[str] = list(first)
+    for r in rows:
+        keys.extend(k for k in r if k not in keys)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------------- digests of files
+_digests: dict[tuple[str, int, int], str] = {}
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """SHA-256 of a file's bytes (remembered while its size and modification time stay the same)."""
+    p = os.path.abspath(os.fspath(path))
+    st = os.stat(p)
+    memo = (p, st.st_size, st.st_mtime_ns)
+    if memo not in _digests:
+        h = hashlib.sha256()
+        with open(p, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        _digests[memo] = h.hexdigest()
+    return _digests[memo]
+
+
+def model_digest(path: str | os.PathLike | None = None) -> str:
+    """SHA-256 of the MJCF the episodes load (``default_model_path()`` unless ``path``)."""
+    from workbench.paths import default_model_path
+
+    return file_digest(path or default_model_path())
 
 
 # ---------------------------------------------------------------------- checking outputs up front

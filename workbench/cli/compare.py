@@ -28,7 +28,8 @@ positive_jobs = int_range(1, 64, "processes")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from workbench.compare.config import DEFAULT_REFERENCES, TIMEOUT_PER_SIM_S, TIMEOUT_STARTUP_S, default_jobs
+    from workbench.results.compare import DEFAULT_REFERENCES, default_jobs
+    from workbench.timeouts import TIMEOUT_PER_SIM_S, TIMEOUT_STARTUP_S
 
     p = sub.add_parser(
         "compare", help="run references x initial angles and write the PDF report (the main job)",

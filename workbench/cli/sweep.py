@@ -12,14 +12,14 @@ from workbench.cli.common import add_controller_arg, finite_float, int_range, pa
 from workbench.scenario import LIMIT_PROFILES, MODES
 
 if TYPE_CHECKING:
-    from workbench.sweep.results import SweepResult
+    from workbench.results.sweep import SweepResult
     from workbench.worker import WorkerProcess
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from workbench.results.sweep import DEFAULT_SUCCESS_FRACTION
     from workbench.sweep.config import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_OUT, DEFAULT_REFERENCES, DEFAULT_SEEDS
     from workbench.sweep.families import FAMILIES
-    from workbench.sweep.results import DEFAULT_SUCCESS_FRACTION
 
     p = sub.add_parser(
         "sweep", help="robustness sweeps: perturbation families x levels x seeds x references (Dask)",
@@ -78,7 +78,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """The command: check everything given, plan, lock the folders it writes, run, write; the exit code.
 
-    0: every reference ran; 1: one failed (:meth:`~workbench.sweep.results.SweepResult.not_ok`: one
+    0: every reference ran; 1: one failed (:meth:`~workbench.results.sweep.SweepResult.not_ok`: one
     line each on stderr; the outputs are still written); 2: bad input or a folder in use; 130: interrupted.
     """
     from workbench.sweep.families import family_table

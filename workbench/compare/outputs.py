@@ -12,8 +12,6 @@ removes those whose owner is gone (a killed run).  :func:`install` swaps the who
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
@@ -27,11 +25,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from workbench.analysis.metrics import EpisodeMetrics
 from workbench.errors import UsageError
-from workbench.io import atomic_path, check_output_dir, check_output_file
+from workbench.io import atomic_path, check_output_dir, check_output_file, csv_table, model_digest, sanitise
+from workbench.results.sweep import COMPATIBLE_KEYS, SWEEP_FORMAT
 from workbench.scenario import Scenario
 
 OUTPUT_FILES = ("report.pdf", "metrics.json", "metrics.csv")
@@ -92,21 +89,6 @@ def same_file(a: str | Path, b: str | Path) -> bool:
         return False
 
 
-def sanitise(obj: Any) -> Any:
-    """JSON-safe copy: NaN and infinities become ``None``, numpy scalars Python numbers."""
-    if isinstance(obj, dict):
-        return {k: sanitise(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [sanitise(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return sanitise(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def metrics_csv(metrics: Iterable[EpisodeMetrics], robustness: Mapping[str, float] | None = None) -> str:
     """One :meth:`EpisodeMetrics.flat` row per episode (``task1.y_e_max_mm`` ...); NaN as an empty cell.
 
@@ -117,21 +99,6 @@ def metrics_csv(metrics: Iterable[EpisodeMetrics], robustness: Mapping[str, floa
     if robustness is not None:
         rows = with_robustness(rows, robustness)
     return csv_table(rows)
-
-
-def csv_table(rows: Iterable[Mapping[str, Any]], first: Iterable[str] = ()) -> str:
-    """``rows`` (sanitised dicts) as CSV: the columns ``first``, then every other key in order of appearance;
-    ``None`` (a NaN, a missing key) as an empty cell."""
-    rows = list(rows)
-    keys: list[str] = list(first)
-    for r in rows:
-        keys.extend(k for k in r if k not in keys)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
-    return buf.getvalue()
 
 
 # ---------------------------------------------------------------------- the robustness score of a sweep
@@ -173,12 +140,9 @@ def read_sweep_scores(path: str | Path, base: Scenario) -> dict[str, float]:
 
     :class:`SweepUnusable` (why, in words) where ``path`` is missing or a folder, is not a sweep
     result (``workbench sweep``'s ``sweep.json``), ran another horizon, shaping, limits, mode or
-    platform wrench (:data:`~workbench.sweep.results.COMPATIBLE_KEYS`) or another model (its
+    platform wrench (:data:`~workbench.results.sweep.COMPATIBLE_KEYS`) or another model (its
     ``model_sha256``), or holds a score that is not a number in [0, 1].
     """
-    from workbench.sweep.cache import model_digest
-    from workbench.sweep.results import COMPATIBLE_KEYS, SWEEP_FORMAT
-
     path = Path(path)
     if path.is_dir():
         raise SweepUnusable("is a folder: expected the sweep.json that `workbench sweep` writes")

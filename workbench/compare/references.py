@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from workbench.compare.results import ReferenceInfo, TrainingCurve
 from workbench.paths import PROJECT_ROOT
+from workbench.results.compare import ReferenceInfo, TrainingCurve
 
 
 def shown_path(path: str | os.PathLike) -> str:

@@ -31,8 +31,7 @@ from typing import Any
 import numpy as np
 
 import workbench.sim.render as rendermod
-from workbench.compare.config import CompareConfig
-from workbench.compare.results import EpisodeOutcome, RenderSummary
+from workbench.results.compare import CompareConfig, EpisodeOutcome, RenderSummary
 
 
 @dataclass

@@ -7,7 +7,7 @@
 writes the outputs atomically (:mod:`~workbench.compare.outputs`).  A reference the user
 named that does not resolve is refused before any episode runs (one line, exit code 2); one of
 the defaults that cannot be loaded is marked on every scenario without running.  A run in which
-every episode failed (:data:`~workbench.compare.results.NO_RESULT_STATUSES`) writes nothing: the
+every episode failed (:data:`~workbench.results.compare.NO_RESULT_STATUSES`) writes nothing: the
 previous outputs stay as they were.  ``--out`` is locked (:class:`~workbench.lock.FolderLock`)
 for the whole run: a second comparison on the same folder is refused, naming the first.
 """
@@ -22,7 +22,6 @@ from pathlib import Path
 
 from workbench.analysis.metrics import finite
 from workbench.analysis.provenance import provenance
-from workbench.compare.config import CompareConfig
 from workbench.compare.outputs import (
     WORK_DIR,
     OutputError,
@@ -38,11 +37,11 @@ from workbench.compare.outputs import (
     with_robustness,
 )
 from workbench.compare.references import resolve_references
-from workbench.compare.results import CompareResult, EpisodeOutcome, ReferenceInfo
 from workbench.compare.scheduler import Scheduler
 from workbench.compare.settings import capture_settings
 from workbench.compare.warmup import warm_up
 from workbench.errors import ReferenceProtocolError, UsageError
+from workbench.results.compare import CompareConfig, CompareResult, EpisodeOutcome, ReferenceInfo
 
 
 def add_optimality_gaps(episodes: Sequence[EpisodeOutcome]) -> None:

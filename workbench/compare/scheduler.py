@@ -40,11 +40,10 @@ from typing import Any
 
 from workbench.analysis.metrics import EpisodeMetrics
 from workbench.compare.children import analysis_child, worker_main
-from workbench.compare.config import CompareConfig
 from workbench.compare.outputs import WORK_DIR
 from workbench.compare.rendering import RenderPool
-from workbench.compare.results import EpisodeOutcome, ReferenceInfo, RenderSummary
 from workbench.paper import PAPER_AMPLITUDE
+from workbench.results.compare import CompareConfig, EpisodeOutcome, ReferenceInfo, RenderSummary
 from workbench.sim.render import describe_backend
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from workbench.compare.references import shown_path
-from workbench.compare.results import GainSettings, RunSettings
+from workbench.results.compare import GainSettings, RunSettings
 from workbench.scenario import Scenario
 
 

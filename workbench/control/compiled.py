@@ -21,7 +21,6 @@ from typing import Any, Literal
 
 import mujoco
 import numpy as np
-from numba.core.typing.typeof import Purpose, typeof
 
 from workbench.control.clear import HierarchicalController
 from workbench.control.kernels.hierarchy import control
@@ -57,6 +56,7 @@ from workbench.control.layout import (
     S_JB,
 )
 from workbench.control.types import ControlOutput, Decomposition, Gains, Mode, SingularJacobian, TaskReference
+from workbench.numba_compat import entry_point, fingerprints
 from workbench.plant.model import NV, Plant
 from workbench.plant.tasks import M1, M2, Task1Reference
 
@@ -91,30 +91,6 @@ class FastControlOutput(ControlOutput):
 
     def __repr__(self) -> str:
         return f"FastControlOutput(tau={self.tau!r}, cond={self.cond!r})"
-
-
-try:  # numba's own type key of an argument (what its dispatcher looks compiled code up by)
-    from numba._dispatcher import compute_fingerprint as _fingerprint
-except ImportError:  # pragma: no cover - a numba without it: every call through the dispatcher
-    _fingerprint = None
-
-
-def entry_point(kernel: Any, args: tuple) -> Any:
-    """``kernel``'s compiled function for exactly the types of ``args``, called without numba's dispatch.
-
-    The dispatcher types each argument on every call (~0.4 us of the 23 arguments of
-    :func:`~workbench.control.kernels.hierarchy.control`); the entry point of one compiled
-    signature only unboxes them, so it must be given arguments of that signature's types (the
-    callers key it by numba's fingerprints of the arrays that may vary).  ``kernel`` itself where
-    numba exposes no entry point.
-    """
-    sig = tuple(typeof(a, Purpose.argument) for a in args)
-    cres = kernel.overloads.get(sig)
-    if cres is None:
-        kernel.compile(sig)  # from the disk cache where it is there
-        cres = kernel.overloads.get(sig)
-    fn = getattr(cres, "entry_point", None)
-    return fn if callable(fn) else kernel
 
 
 class _DataViews:
@@ -264,7 +240,8 @@ class FastHierarchicalController:
         ``ctrl`` is written only when the state is accepted (unchanged when this raises); the
         closed loop's one-call path.  Calls on the same ``d``, reference arrays and ``ctrl`` (the
         closed loop's) reuse one prepared call of the kernel's compiled entry point, without numba's
-        typing of 23 arguments (:func:`entry_point`; such an array must keep its dtype and shape).
+        typing of 23 arguments (:func:`~workbench.numba_compat.entry_point`; such an array must keep its
+        dtype and shape).
         """
         if not (self._params_fresh and self._clear.task1.ref is self._ref_seen):
             self._refresh_params()
@@ -287,11 +264,9 @@ class FastHierarchicalController:
         if views is None or views.d is not d:
             views = self._views = _DataViews(d)
         args = (*views.args, q, qd, qdd, *self._state)
-        if _fingerprint is None:
-            return self._kernel, args
-        try:  # the views' and the controller's own arrays keep their types: the others name the entry
-            key = (_fingerprint(q), _fingerprint(qd), _fingerprint(qdd), _fingerprint(out), _fingerprint(ctrl))
-        except ValueError:  # not arrays (no fingerprint): the dispatcher converts or refuses them
+        # the views' and the controller's own arrays keep their types: the others name the entry
+        key = fingerprints(q, qd, qdd, out, ctrl)
+        if key is None:  # not arrays (no fingerprint), or a numba without them: through the dispatcher
             return self._kernel, args
         fn = views.entries.get(key)
         if fn is None:
@@ -317,7 +292,7 @@ class FastHierarchicalController:
         """``(kernel, args, cond_limit)`` for the closed loop's own calls of the kernel on ``d`` and ``ref``.
 
         ``kernel(*args)`` is :meth:`compute_ctrl` without its Python layer (``kernel`` the compiled
-        entry point for these arrays' types, :func:`entry_point`): it reads ``ref``'s
+        entry point for these arrays' types, :func:`~workbench.numba_compat.entry_point`): it reads ``ref``'s
         arrays (updated in place by the caller), writes the output buffer into ``out`` and the
         controls into ``ctrl``, and returns ``(status, cond, bound)``; where ``status != 0`` or
         ``not bound <= cond_limit``, :meth:`settle` decides.  Valid while no setting changes

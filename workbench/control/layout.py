@@ -8,14 +8,13 @@ Background: ``docs/compiled_controller.md``.
 
 from __future__ import annotations
 
-import numba.core.options
-
+from workbench.numba_compat import no_refcount_options
 from workbench.plant.model import NV
 
 # The kernels allocate nothing: they work on views of their arguments.  Without numba's reference
-# counting (the private but long-standing ``_nrt`` option) those views cost nothing; with it their
-# atomic increments took ~1.8 us of a ~9 us step.
-NO_NRT = {"_nrt": False} if hasattr(numba.core.options.DefaultOptions, "_nrt") else {}
+# counting (a private option: :func:`workbench.numba_compat.no_refcount_options`) those views cost nothing;
+# with it their atomic increments took ~1.8 us of a ~9 us step.
+NO_NRT = no_refcount_options()
 #: keyword options of every kernel's ``@njit`` (compiled once, cached on disk)
 JIT = {"cache": True, "nogil": True, "error_model": "numpy", **NO_NRT}
 

@@ -13,7 +13,7 @@ from workbench.report.format import MONO, OK_COLOUR, PAGE, PALETTE, fmt, new_pag
 from workbench.report.tables import draw_table
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult
+    from workbench.results.compare import CompareResult
 
 
 def analysis_page(result: CompareResult) -> Figure:

@@ -27,7 +27,7 @@ from workbench.report.title import title_page
 from workbench.report.training import page_title, training_page
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult
+    from workbench.results.compare import CompareResult
 
 @dataclass(frozen=True)
 class PageFamily:

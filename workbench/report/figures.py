@@ -25,7 +25,7 @@ from workbench.report.format import (
 from workbench.report.format import colours as ref_colours
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult, EpisodeOutcome
+    from workbench.results.compare import CompareResult, EpisodeOutcome
 
 Q1, Q2, Q3, Q4, Q5, Q6, Q7, Q8, Q9, Q10 = (qcol(k) for k in range(1, 11))
 #: the page families of :func:`figure_set`, in order

@@ -15,7 +15,7 @@ from workbench.report.format import MAX_COLUMNS, chunks, fmt_q2, new_page, no_da
 from workbench.report.format import colours as ref_colours
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult
+    from workbench.results.compare import CompareResult
 
 
 def filmstrip_pages(result: CompareResult) -> list[Figure]:

@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FuncFormatter, Locator, NullLocator
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult, EpisodeOutcome
+    from workbench.results.compare import CompareResult, EpisodeOutcome
 
 PAGE = (11.69, 8.27)  # A4 landscape [in]
 MAX_COLUMNS = 4  # references side by side on one page

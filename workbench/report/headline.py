@@ -15,7 +15,7 @@ from workbench.report.format import fmt, fmt_q2, new_page, panel_title, tidy
 from workbench.report.tables import Column
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult
+    from workbench.results.compare import CompareResult
 
 #: the four panels; the first also shows the paper's amplitude
 PANELS = (

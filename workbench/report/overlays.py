@@ -14,7 +14,7 @@ from workbench.report.format import colours as ref_colours
 from workbench.report.format import fmt_q2, new_page, no_data, panel_title, plot_line, qcol, tidy
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult, EpisodeOutcome
+    from workbench.results.compare import CompareResult, EpisodeOutcome
 
 Q1, Q2 = qcol(1), qcol(2)
 

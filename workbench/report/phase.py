@@ -37,7 +37,7 @@ from workbench.report.format import (
 from workbench.report.format import colours as ref_colours
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult, EpisodeOutcome, ReferenceInfo
+    from workbench.results.compare import CompareResult, EpisodeOutcome, ReferenceInfo
 
 PHASE_TITLE = "Elbow references in phase with the swing"
 MAX_ROWS = 3  # references (rows) on one page

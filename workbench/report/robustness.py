@@ -1,6 +1,6 @@
 """The robustness report of a sweep (``sweep.pdf``): the scores, then the robustness curves.
 
-It reads a :class:`~workbench.sweep.results.SweepResult` (the rows of ``sweep.json``) and
+It reads a :class:`~workbench.results.sweep.SweepResult` (the rows of ``sweep.json``) and
 nothing else.  Pages:
 
 1. the scores: one row per reference (best first): its robustness score (the mean over
@@ -26,7 +26,7 @@ from matplotlib.lines import Line2D
 
 from workbench.report.format import MONO, PALETTE, fmt, new_page, tidy
 from workbench.report.tables import draw_table
-from workbench.sweep.results import NOMINAL, FamilyInfo, SweepResult, peak_stats
+from workbench.results.sweep import NOMINAL, FamilyInfo, SweepResult, peak_stats
 
 SCORES_TITLE = "Robustness sweep: scores"
 SUCCESS_TITLE = "Robustness curves: success ratio"

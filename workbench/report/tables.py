@@ -20,7 +20,7 @@ from workbench.report.format import MONO, chunks, fmt, fmt_q2, new_page, reason_
 
 if TYPE_CHECKING:
     from workbench.analysis.metrics import EpisodeMetrics
-    from workbench.compare.results import CompareResult
+    from workbench.results.compare import CompareResult
 
 MAX_TABLE_ROWS = 12  # rows of one table on the comparison page before it is split
 ROW_HEADERS = ("reference", "q2(0)\n[rad]")

@@ -12,7 +12,7 @@ from workbench.paper import EPISODE_S, PAPER_AMPLITUDE
 from workbench.report.format import MONO, fmt, fmt_q2, new_page, thrust_basis
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult, RunSettings
+    from workbench.results.compare import CompareResult, RunSettings
     from workbench.scenario import Scenario
 
 

@@ -1,6 +1,6 @@
 """A training-curve page for each reference that declares one (the paper's SAC training figure).
 
-The comparison read the curve and its ``metadata.json`` (:class:`~workbench.compare.results.TrainingCurve`);
+The comparison read the curve and its ``metadata.json`` (:class:`~workbench.results.compare.TrainingCurve`);
 this page only draws them.
 """
 
@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from workbench.report.format import MONO, PALETTE, new_page
 
 if TYPE_CHECKING:
-    from workbench.compare.results import ReferenceInfo, TrainingCurve
+    from workbench.results.compare import ReferenceInfo, TrainingCurve
 
 METADATA_LINES = 18
 

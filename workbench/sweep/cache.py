@@ -48,7 +48,7 @@ from pathlib import Path
 from types import FunctionType, ModuleType
 from typing import Any
 
-from workbench.io import atomic_write_text, dumps
+from workbench.io import atomic_write_text, dumps, file_digest
 
 #: bump when what a cached result holds, or how it is computed, changes incompatibly
 CACHE_FORMAT = "workbench-sweep-cache-2"
@@ -64,30 +64,8 @@ FOLDER_CONTENT_BYTES = 64 << 20
 #: folder names never hashed (with every hidden one)
 _SKIPPED_DIRS = ("__pycache__", "node_modules")
 
-_digests: dict[tuple[str, int, int], str] = {}
 _active: list[set[str]] = []
 _hooked = False
-
-
-def file_digest(path: str | os.PathLike) -> str:
-    """SHA-256 of a file's bytes (remembered while its size and modification time stay the same)."""
-    p = os.path.abspath(os.fspath(path))
-    st = os.stat(p)
-    memo = (p, st.st_size, st.st_mtime_ns)
-    if memo not in _digests:
-        h = hashlib.sha256()
-        with open(p, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-        _digests[memo] = h.hexdigest()
-    return _digests[memo]
-
-
-def model_digest(path: str | os.PathLike | None = None) -> str:
-    """SHA-256 of the MJCF the episodes load (``default_model_path()`` unless ``path``)."""
-    from workbench.paths import default_model_path
-
-    return file_digest(path or default_model_path())
 
 
 def _audit(event: str, args: tuple[Any, ...]) -> None:

@@ -12,9 +12,10 @@ from pathlib import Path
 
 from workbench.errors import UsageError
 from workbench.paths import REPORTS_DIR
+from workbench.results.sweep import DEFAULT_SUCCESS_FRACTION
 from workbench.scenario import CONTROLLERS, Scenario
 from workbench.sweep.families import FAMILIES, Level, get_family
-from workbench.sweep.results import DEFAULT_SUCCESS_FRACTION
+from workbench.timeouts import default_episode_timeout
 
 #: the shipped references a sweep runs by default (those the registry cannot construct are skipped with a warning)
 DEFAULT_REFERENCES = ("sac", "energy", "trajopt", "trajopt-lqr", "sac-paper", "sac-dr")
@@ -26,14 +27,6 @@ DEFAULT_OUT = REPORTS_DIR / "sweep"
 CACHE_SUBDIR = "cache"
 #: how long to wait for a scheduler given by address [s]
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
-
-
-def default_episode_timeout(duration_s: float) -> float:
-    """The default wall-clock limit of an episode of ``duration_s`` simulated seconds [s]: the comparison's
-    (:func:`workbench.compare.config.default_episode_timeout`)."""
-    from workbench.compare.config import default_episode_timeout as rule
-
-    return rule(duration_s)
 
 
 def default_workers() -> int:

@@ -1,6 +1,6 @@
 """A sweep's outputs: ``sweep.json``, ``sweep.csv`` and ``sweep.pdf`` under ``--out``, each written atomically.
 
-* ``sweep.json``: :meth:`~workbench.sweep.results.SweepResult.to_json` (settings, families and
+* ``sweep.json``: :meth:`~workbench.results.sweep.SweepResult.to_json` (settings, families and
   their levels, references, the robustness score per reference, the family scores, the
   success ratio per family x level x reference, every episode with its metrics and verdict,
   provenance); NaN written as ``null``.  ``workbench compare`` reads its ``scores``.
@@ -16,9 +16,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.analysis.metrics import flatten
-from workbench.compare.outputs import csv_table, sanitise
-from workbench.io import atomic_write_text, check_output_dir, check_output_file, dumps
-from workbench.sweep.results import SweepResult
+from workbench.io import atomic_write_text, check_output_dir, check_output_file, csv_table, dumps, sanitise
+from workbench.results.sweep import SweepResult
 
 OUTPUT_FILES = ("sweep.json", "sweep.csv", "sweep.pdf")
 #: the CSV's first columns (the metrics' flattened keys follow)

@@ -27,9 +27,9 @@ reference that crashes the interpreter or blocks costs only its own job.
    Results are taken as they complete (``as_completed``), and each is written to the cache at
    once, atomically: Ctrl-C (or SIGTERM) keeps them all and raises :class:`SweepInterrupted`;
    the same command resumes.
-5. **Judge** (:func:`~workbench.sweep.results.judge`) each episode against its reference's
-   nominal peak; the scores follow (:mod:`workbench.sweep.results`), and
-   :meth:`~workbench.sweep.results.SweepResult.not_ok` names the references that failed.
+5. **Judge** (:func:`~workbench.results.sweep.judge`) each episode against its reference's
+   nominal peak; the scores follow (:mod:`workbench.results.sweep`), and
+   :meth:`~workbench.results.sweep.SweepResult.not_ok` names the references that failed.
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from workbench.errors import UsageError
+from workbench.io import file_digest, model_digest
+from workbench.results.sweep import NOMINAL, FamilyInfo, SweepResult, SweepRow, judge, task1_goals
 from workbench.scenario import Scenario
 from workbench.sweep.cache import (
     FOLDER_MAX_FILES,
@@ -57,14 +59,11 @@ from workbench.sweep.cache import (
     code_digest,
     digests,
     episode_key,
-    file_digest,
     folder_digest,
     is_user_file,
-    model_digest,
 )
 from workbench.sweep.config import CACHE_SUBDIR, DEFAULT_REFERENCES, SweepConfig
 from workbench.sweep.families import FAMILIES
-from workbench.sweep.results import NOMINAL, FamilyInfo, SweepResult, SweepRow, judge, task1_goals
 from workbench.sweep.server import host_process
 from workbench.worker import DIED, TIMEOUT, Outcome, WorkerProcess, sigint_ignored
 
@@ -126,8 +125,8 @@ def warm_up_in(host: WorkerProcess, base: Scenario) -> None:
     """Load (or compile, once per machine) the kernels in ``host`` (:class:`~workbench.sweep.server.WarmUp`);
     bad input every episode would meet (a missing model) is refused here, one line, exit code 2.  A warm-up
     that fails otherwise is left to the episodes, which report it."""
-    from workbench.compare.config import TIMEOUT_STARTUP_S
     from workbench.sweep.server import WarmUp
+    from workbench.timeouts import TIMEOUT_STARTUP_S
 
     outcome = host.run(WarmUp(base.to_dict()), 2 * TIMEOUT_STARTUP_S)
     if outcome.finished and outcome.value:

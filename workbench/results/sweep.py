@@ -1,7 +1,8 @@
 """What a robustness sweep produced: one row per episode, the success rule, the scores; ``sweep.json``.
 
-A leaf (no plant, controller or simulator): the report (:mod:`workbench.report.robustness`) and
-the comparison (its robustness column) read these types.
+A leaf (no plant, controller or simulator) below the sweep that makes these, the report
+(:mod:`workbench.report.robustness`) that draws them and the comparison (its robustness column,
+:data:`COMPATIBLE_KEYS`) that reads ``sweep.json``.
 
 **Success** (:func:`judge`): an episode succeeds when it finished ``ok`` (nothing diverged or
 turned singular, the reference did not fail), its peak ``|q2|`` reached ``fraction`` (default
