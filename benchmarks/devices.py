@@ -25,7 +25,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 #: what runs the CLI after a variant's patch (``sys.argv`` set, the console script's entry)
-_RUN = "import sys; from workbench.cli.main import entry; sys.argv = ['workbench', 'compare', '--out', {out!r}]; entry()"
+_RUN = ("import sys; from workbench.cli.main import entry; "
+        "sys.argv = ['workbench', 'compare', '--out', {out!r}]; entry()")
 
 #: device -> the patch that switches it off
 WARM = {

@@ -27,8 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import workbench.sim.render as rendermod
-from workbench.compare.config import CompareConfig
-from workbench.compare.results import EpisodeOutcome, RenderSummary
+from workbench.results.compare import CompareConfig, EpisodeOutcome, RenderSummary
 from workbench.worker import DIED, TIMEOUT, Outcome, WorkerProcess
 
 

@@ -28,7 +28,7 @@ from workbench.report.training import page_title, training_page
 from workbench.worker import can_fork
 
 if TYPE_CHECKING:
-    from workbench.compare.results import CompareResult
+    from workbench.results.compare import CompareResult
 
 @dataclass(frozen=True)
 class PageFamily:
