@@ -60,8 +60,8 @@ def fingerprints(*arrays: Any) -> tuple | None:
 def entry_point(kernel: Any, args: tuple) -> Any:
     """``kernel``'s compiled function for exactly the types of ``args``, called without numba's dispatch.
 
-    The dispatcher types each argument on every call (~0.4 us of the 23 arguments of the controller
-    kernel); the entry point of one compiled signature only unboxes them, so it must be given
+    The dispatcher types each argument on every call, a cost that grows with the number of arguments
+    (the controller kernel has 23); the entry point of one compiled signature only unboxes them, so it must be given
     arguments of that signature's types (callers key it by :func:`fingerprints`).  Compiles (or loads
     from the disk cache) that signature where it is not compiled yet.  Relies on
     :func:`argument_types` and on the dispatcher's ``overloads`` (signature -> compile result, whose

@@ -41,7 +41,7 @@ class Linearisation:
     """The closed loop linearised about the hanging equilibrium: ``x_dot = A dx + B dr``.
 
     ``sys`` is it as a python-control ``StateSpace`` (built on first use: importing
-    python-control takes about 1.4 s, which the report's numbers do not need).
+    python-control is slow, and the report's numbers do not need it).
     """
 
     A: np.ndarray

@@ -62,10 +62,6 @@ def add_optimality_gaps(episodes: Sequence[EpisodeOutcome]) -> None:
         e.metrics = e.metrics.with_comparison(optimality_gap=gap)
 
 
-def _import_report() -> None:
-    import workbench.report.build  # noqa: F401  (matplotlib: ~0.4 s)
-
-
 def refuse_unresolved(refs: Sequence[ReferenceInfo]) -> None:
     """A named reference that did not resolve: one line naming it and what is allowed (exit code 2)."""
     bad = [r for r in refs if r.error is not None]

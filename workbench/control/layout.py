@@ -13,7 +13,7 @@ from workbench.plant.model import NV
 
 # The kernels allocate nothing: they work on views of their arguments.  Without numba's reference
 # counting (a private option: :func:`workbench.numba_compat.no_refcount_options`) those views cost nothing;
-# with it their atomic increments took ~1.8 us of a ~9 us step.
+# with it every view is an atomic increment and decrement, a large share of a step.
 NO_NRT = no_refcount_options()
 #: keyword options of every kernel's ``@njit`` (compiled once, cached on disk)
 JIT = {"cache": True, "nogil": True, "error_model": "numpy", **NO_NRT}

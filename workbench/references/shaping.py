@@ -8,8 +8,8 @@
   in the bounds, consistent feedforward within the rate and acceleration) passes through
   unchanged; any other (a jump, a bang-bang law, a position-only sample) is tracked time-optimally
   within the limits.  The design and why it was preferred to Ruckig: ``docs/shaping.md``.
-* :class:`FastReferenceLimiter` (``accel_limit = inf``): bounds and rate only, as the workbench
-  did before the acceleration bound; :class:`ReferenceLimiter` is its clear numpy version
+* :class:`FastReferenceLimiter` (``accel_limit = inf``): bounds and rate only, no acceleration
+  bound; :class:`ReferenceLimiter` is its clear numpy version
   (``tests/test_fast.py`` holds the two equal).
 
 Speed: the closed loop runs :class:`ReferenceShaper`'s arithmetic compiled

@@ -19,7 +19,7 @@ A scenario's perturbation (:data:`~workbench.scenario.PERTURBATION_KEYS`,
 episode simulates a perturbed copy of the plant (``plant``), the controller computes on its own
 (``nominal_plant``) from the measured state, and the loop applies the delay, the torque noise and
 the push.  The references see the measured state (the noisy one, the same as the controller's).
-A nominal scenario runs exactly as before (the same objects, the compiled path).
+A nominal scenario builds no perturbation (the same objects, the compiled path).
 
 Speed (``benchmarks/step.py``): per step the loop makes one compiled call that records the
 step into a preallocated array and checks the next state for divergence; the trace's fields

@@ -9,8 +9,8 @@ platform wrench ``u_p = J_u^-T tau[0:3]`` (eq. 1).  Buffer layout:
 
 The loops over the dofs run to the compile-time ``nv = NV`` that
 :func:`~workbench.control.kernels.newton_euler.topology` gives (the layout's width): LLVM unrolls
-and vectorises them across independent lanes, every sum still taken in its order (~2 us of the
-step saved, the results unchanged bit for bit).
+and vectorises them across independent lanes (why the bound is a compile-time constant), every
+sum still taken in its order, so the results are the same bit for bit as with a run-time bound.
 """
 
 from __future__ import annotations
@@ -425,10 +425,11 @@ def late_callees() -> list[tuple[Any, tuple[Any, ...]]]:
     A cold compile of :func:`control` compiles its callees as its type inference reaches them, one
     after the other; the warm-up's helper process compiles these meanwhile
     (``workbench.sim.warmup``), so that ``control`` finds them in numba's disk cache when it
-    gets there (~3.5 s of its ~10 s cold compile here).  In ``control``'s order, each is done
-    before ``control`` needs it; one more from the front (``task1_jacobians``) and the helper fell
-    behind on the last.  The types are those of the call sites above: C-contiguous arrays and the
-    compile-time sizes ``nv = NV``, ``M1``, ``M2`` (literals:
+    gets there instead of compiling them itself.  The list is the tail of ``control``'s call order,
+    in that order, and only as long as the helper, compiling them one after the other, still
+    finishes each before ``control`` reaches it (adding the callee before them,
+    ``task1_jacobians``, delays the last past that point).  The types are those of the call sites
+    above: C-contiguous arrays and the compile-time sizes ``nv = NV``, ``M1``, ``M2`` (literals:
     :func:`~workbench.control.kernels.newton_euler.topology`).  A type that did not match would be
     compiled once more by ``control`` itself, never a wrong result; a test checks that none is.
     """

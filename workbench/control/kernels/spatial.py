@@ -6,9 +6,9 @@ rotation vector is the log map of ``SO(3)`` with the branches of
 :func:`workbench.plant.tasks.rotvec` (the task-1 orientation error, paper eq. 3).
 
 The small products are ordinary compiled functions, not ``inline="always"``: numba's IR-level
-inlining of their nine calls made :func:`~workbench.control.kernels.newton_euler.velocity_products`
-take 6.4 s to compile (1.6 s now, the whole cold compile 23 s -> 16 s here), while LLVM inlines
-them anyway: the step costs the same and computes the same bits (``benchmarks/step.py``).
+inlining of their nine calls multiplies the compile time of
+:func:`~workbench.control.kernels.newton_euler.velocity_products`, while LLVM inlines them
+anyway, so the step costs the same and computes the same bits (``benchmarks/step.py``).
 """
 
 from __future__ import annotations
