@@ -176,11 +176,12 @@ def _wrap_scheduler(rec: _Recorder) -> list[tuple[Any, str, Any]]:
     if finish is not None:
         saved.append((sched_mod.Scheduler, "_finish", finish))
 
-        def _finish(self: Any, task: Any) -> None:
+        def _finish(self: Any, child: Any, out: Any) -> None:
             now = time.monotonic()
-            rec.tasks.append({"kind": task.kind, "key": task.key, "wall_s": now - task.started,
+            kind, key = ("analysis", "analysis") if child.analysis else ("episode", child.episode.stem)
+            rec.tasks.append({"kind": kind, "key": key, "wall_s": now - child.started,
                               "end_s": time.perf_counter() - rec.t0})
-            finish(self, task)
+            finish(self, child, out)
         sched_mod.Scheduler._finish = _finish
     return saved
 

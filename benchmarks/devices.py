@@ -31,14 +31,14 @@ _RUN = ("import sys; from workbench.cli.main import entry; "
 #: device -> the patch that switches it off
 WARM = {
     "all devices": "",
-    "report drawn by one process": (
-        "import workbench.report.build as b; b.report_parts = lambda result: 1"),
-    "heap not frozen at exit": "import gc; gc.freeze = lambda: None",
+    "report drawn by one process": "import workbench.report.build as b; b.report_parts = lambda result: 1",
+    "report imported after the episodes": "import workbench.compare.runner as r; r.import_report = lambda: None",
 }
 FRESH = {
     "all devices": "",
-    "no compile helper": (
-        "import workbench.sim.warmup as w; w.start_helper = lambda *a, **k: None"),
+    "no compile helper": "import workbench.sim.warmup as w; w.start_helper = lambda *a, **k: None",
+    "helper without hand-ordered callees": (
+        "import workbench.control.kernels.hierarchy as h; h.late_callees = lambda: []"),
 }
 
 

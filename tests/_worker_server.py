@@ -69,8 +69,10 @@ def handle(job: Any) -> Any:
 
 
 if __name__ == "__main__":
-    import _worker_server as _self
+    import importlib
 
     from workbench.worker import serve
+
+    _self = importlib.import_module(__spec__.name)  # this module by its name, not as __main__
 
     serve(_self.setup, _self.handle)

@@ -1,6 +1,13 @@
+from __future__ import annotations
+
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from tests.support.episode_endings import STATUS_REFERENCES
+from tests.support.failing_references import REFERENCES
+from tests.support.sweeps import BROKEN
 from workbench.control import HierarchicalController
 from workbench.plant.model import Plant
 from workbench.scenario import Scenario
@@ -25,3 +32,33 @@ def episode() -> Episode:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(scope="module")
+def failing_refs(tmp_path_factory) -> Path:
+    f = tmp_path_factory.mktemp("failing_refs") / "user_refs.py"
+    f.write_text(REFERENCES)
+    return f
+
+
+@pytest.fixture()
+def stubbed_report(monkeypatch):
+    """The report as a stub PDF (these tests are about which files are written, not what the PDF shows)."""
+    import workbench.report
+
+    monkeypatch.setattr(workbench.report, "build_report", lambda result, path: Path(path).write_bytes(b"%PDF stub"))
+
+
+@pytest.fixture(scope="module")
+def status_refs(tmp_path_factory) -> Path:
+    f = tmp_path_factory.mktemp("status_refs") / "status_refs.py"
+    f.write_text(STATUS_REFERENCES)
+    return f
+
+
+@pytest.fixture(scope="module")
+def broken_refs(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("broken")
+    for name, text in BROKEN.items():
+        (folder / name).write_text(text)
+    return folder

@@ -1,13 +1,30 @@
-"""The layout's rules, checked on the source: the import graph (module- and function-level imports, those
+"""``workbench compare`` end to end on short scenarios, its isolation and its atomic output.
+
+The layout's rules, checked on the source: the import graph (module- and function-level imports, those
 under ``TYPE_CHECKING`` too) between modules and between packages, and where numba's internals are read."""
 
 from __future__ import annotations
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
 
+
+def test_the_report_imports_no_physics() -> None:
+    """The report draws what the comparison captured: importing it loads no plant, controller or MuJoCo."""
+    code = ("import sys, workbench.report; "
+            "print(sorted(m for m in sys.modules if m == 'mujoco' or m.startswith(('workbench.plant', "
+            "'workbench.control', 'workbench.sim', 'workbench.compare'))))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+
+
 ROOT = Path(__file__).resolve().parent.parent
+
+
 PACKAGES = ("workbench", "baselines")
 
 
@@ -159,6 +176,8 @@ def test_the_package_checks_see_the_edges_they_judge() -> None:
 # ---------------------------------------------------------------------------------------- numba's internals
 #: reads of numba's private names: its internal modules, its private attributes, a dispatcher's cache and overloads
 _PRIVATE_NUMBA = re.compile(r"numba\.core\b|numba\._(?!_)|\._cache\b|\.overloads\b")  # not numba.__version__
+
+
 COMPAT = "workbench/numba_compat.py"
 
 
@@ -178,3 +197,50 @@ def test_only_the_compat_module_reads_numbas_internals() -> None:
         code = code.replace(" . ", ".")
         bad.extend(f"{rel}: {hit}" for hit in sorted(set(_PRIVATE_NUMBA.findall(code))))
     assert not bad, f"read numba's internals through {COMPAT} instead: {bad}"
+
+
+# ---------------------------------------------------------------------------------------- the tests' own layout
+TESTS = ROOT / "tests"
+#: test files about the project as a whole, not one module of it
+WHOLE_PROJECT = {"tests/test_layout.py"}
+
+
+def _tested_module(test: Path) -> Path | None:
+    """The module ``tests/<package path>/test_<module>.py`` is named after, if it exists: ``tests/compare/
+    test_runner.py`` -> ``workbench/compare/runner.py``, ``tests/baselines/trajopt/test_ocp.py`` ->
+    ``baselines/trajopt/ocp.py``, ``tests/test_worker.py`` -> ``workbench/worker.py`` (a package counts too)."""
+    parts = test.relative_to(TESTS).parent.parts
+    folder = ROOT.joinpath(*parts) if parts[:1] == ("baselines",) else ROOT.joinpath("workbench", *parts)
+    name = test.stem.removeprefix("test_")
+    for candidate in (folder / f"{name}.py", folder / name / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def test_every_test_file_is_named_after_the_module_it_tests() -> None:
+    """``tests/`` mirrors the source: each test file is ``tests/<package>/test_<module>.py`` for a module that
+    exists (``tests/docs`` tests the docs site), so that a module's tests are found beside its path."""
+    bad = []
+    for test in sorted(TESTS.rglob("test_*.py")):
+        rel = test.relative_to(ROOT).as_posix()
+        if rel in WHOLE_PROJECT or test.parent == TESTS / "docs" or _tested_module(test) is not None:
+            continue
+        bad.append(rel)
+    assert not bad, f"test files named after no module (tests/<package>/test_<module>.py): {bad}"
+
+
+def test_every_test_folder_is_a_package() -> None:
+    """Test files of one name in two folders (``tests/compare/test_runner.py``, ``tests/sim/test_runner.py``)
+    import as ``tests.compare.test_runner`` and ``tests.sim.test_runner``: every folder holds an ``__init__.py``."""
+    folders = {p.parent for p in TESTS.rglob("*.py") if "__pycache__" not in p.parts}
+    bad = sorted(f.relative_to(ROOT).as_posix() for f in folders if not (f / "__init__.py").is_file())
+    assert not bad, f"test folders without an __init__.py: {bad}"
+
+
+def test_the_layout_check_sees_the_test_files() -> None:
+    """Not vacuous: the mirror finds the modules of some test files, and refuses a name of no module."""
+    assert _tested_module(TESTS / "compare" / "test_runner.py") == ROOT / "workbench" / "compare" / "runner.py"
+    assert _tested_module(TESTS / "baselines" / "trajopt" / "test_ocp.py") == ROOT / "baselines" / "trajopt" / "ocp.py"
+    assert _tested_module(TESTS / "test_worker.py") == ROOT / "workbench" / "worker.py"
+    assert _tested_module(TESTS / "test_speed_contracts.py") is None

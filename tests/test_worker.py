@@ -11,11 +11,14 @@ import time
 from pathlib import Path
 
 import pytest
-from _worker_server import Echo, Exit, Kill, Raise, Setup, Sleep
 
+from tests._worker_server import Echo, Exit, Kill, Raise, Setup, Sleep
 from workbench.worker import DIED, FAILED, FINISHED, TIMEOUT, WorkerProcess, can_fork, exit_text, wait
 
-SERVER = "_worker_server"
+SERVER = "tests._worker_server"
+ROOT = str(Path(__file__).resolve().parent.parent)  # where ``python -m tests._worker_server`` finds it
+
+
 MODES = [pytest.param(False, id="exec"), pytest.param(True, id="fork")]
 
 
@@ -24,8 +27,7 @@ def _worker(fork: bool, setup: object = None, **kw: object) -> WorkerProcess:
         pytest.skip("no fork on this platform")
     if fork:
         return WorkerProcess(SERVER, setup, fork=True, **kw)
-    here = str(Path(__file__).parent)  # where ``python -m _worker_server`` finds it
-    return WorkerProcess(SERVER, setup, env={"PYTHONPATH": os.pathsep.join([here, os.environ.get("PYTHONPATH", "")])},
+    return WorkerProcess(SERVER, setup, env={"PYTHONPATH": os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")])},
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, **kw)
 
 
@@ -104,10 +106,10 @@ def test_a_forked_child_holds_no_other_childs_pipe_so_each_stops_at_once() -> No
 
 _ORPHAN = """
 import sys, time
-sys.path.insert(0, {tests!r})
+sys.path.insert(0, {root!r})
 from workbench.worker import WorkerProcess
-from _worker_server import Sleep
-w = WorkerProcess("_worker_server", fork={fork}, env={{"PYTHONPATH": {tests!r}}})
+from tests._worker_server import Sleep
+w = WorkerProcess("tests._worker_server", fork={fork}, env={{"PYTHONPATH": {root!r}}})
 w.submit(Sleep(60))
 while not w.is_ready:
     w.poll(); time.sleep(0.01)
@@ -118,7 +120,7 @@ time.sleep(60)
 
 @pytest.mark.parametrize("fork", MODES)
 def test_a_child_ends_with_its_parent_even_in_the_middle_of_a_job(fork: bool, tmp_path: Path) -> None:
-    code = _ORPHAN.format(tests=str(Path(__file__).parent), fork=fork)
+    code = _ORPHAN.format(root=ROOT, fork=fork)
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
         child = int(parent.stdout.readline())

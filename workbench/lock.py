@@ -7,7 +7,7 @@ refused with one line naming the holder (exit code 2).  The lock is an advisory 
 crash or ``kill -9`` included), so a lock is never stale, and the file's text only says who
 holds it.  Children that inherit the descriptor hold the lock with their parent; that is what
 a run's worker processes should do.  Where the platform has no ``flock`` (Windows) the lock is
-not taken, and the run proceeds as before.
+not taken, and the run proceeds without it.
 """
 
 from __future__ import annotations

@@ -114,8 +114,8 @@ class Scenario:
     and meanings there, the mechanism in :mod:`workbench.plant.perturbation`): the simulated plant
     differs from the nominal model that the controller and the references keep.  Their defaults
     mean nominal; :meth:`perturbation` gives those that are not.  :meth:`to_dict` (and so the
-    metrics' ``scenario``) leaves the nominal ones out, so a nominal scenario is recorded exactly
-    as before the keys existed, and a perturbed one with its perturbation.
+    metrics' ``scenario``) leaves the nominal ones out, so a nominal scenario's record does not
+    change when a perturbation key is added, and a perturbed one carries its perturbation.
     """
 
     q2_0: float = 0.1
@@ -246,7 +246,7 @@ class Scenario:
 
     def to_dict(self, full: bool = False) -> dict[str, Any]:
         """Every key and its value, less the perturbation keys at their nominal defaults and a ``nominal``
-        controller (``full``: all): a nominal run is recorded as before the keys existed.
+        controller (``full``: all): a nominal run's record names neither, whatever keys exist.
 
         ``Scenario.from_dict(s.to_dict()) == s`` either way.
         """
@@ -269,7 +269,7 @@ class Scenario:
         return replace(self, **changes)
 
     def summary(self) -> dict[str, Any]:
-        """The ``scenario`` object of the metrics JSON: :meth:`to_dict` (the first four first, as before).
+        """The ``scenario`` object of the metrics JSON: :meth:`to_dict`, the first four first (a fixed order).
 
         ``rate_limit`` may be ``inf`` (no limit), which the sanitised outputs of a comparison write as ``null``.
         """

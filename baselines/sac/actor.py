@@ -10,8 +10,8 @@ not bit for bit.  Training evaluates its candidates with the same :class:`Actor`
 (:func:`baselines.sac.training.evaluate`), so a policy does in an episode exactly what it did in
 the evaluation that selected it.
 
-Why: importing torch and stable-baselines3 and constructing the model costs about 3 s per process;
-a comparison's workers ran that before their first SAC episode.  Policies this module cannot
+Why: importing torch and stable-baselines3 and constructing the model is a large start-up cost,
+which every comparison worker would pay before its first SAC episode.  Policies this module cannot
 represent (another activation, gSDE, a custom feature extractor) are run through SB3 instead
 (:class:`SB3Actor`), a little slower to start.
 

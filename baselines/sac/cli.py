@@ -245,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
     from baselines.sac.config import SACConfig
     from baselines.sac.training import DEFAULT_OUT, DEFAULT_RUN_DIR, SET_FILES, checkpoint_total, train
     from workbench.errors import UsageError
+    from workbench.worker import signal_name
 
     out = args.out or DEFAULT_OUT
     run_dir = args.run_dir or DEFAULT_RUN_DIR
@@ -265,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:  # before training began (once it has, train saves and returns)
         signum = int(getattr(exc, "signum", signal.SIGINT))
         kept = f"; the checkpoint in {run_dir} is as it was" if args.resume else ""
-        print(f"workbench train: interrupted by {signal.Signals(signum).name} before training began: nothing "
+        print(f"workbench train: interrupted by {signal_name(signum)} before training began: nothing "
               f"written to {out}{kept}", file=sys.stderr)
         return 128 + signum
     best = (f"best evaluation score {result.best_score:.3f} (worst peak |q2| [rad], minus 1 if task 1 missed its "
@@ -273,7 +274,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"SAC ({result.metadata['reward']} reward): {result.timesteps} steps, {result.episodes} episodes, "
           f"{result.wall_s:.0f} s wall; {best}")
     if result.interrupted or result.failure is not None:
-        why = (f"interrupted by {signal.Signals(result.signal or signal.SIGINT).name}" if result.interrupted
+        why = (f"interrupted by {signal_name(result.signal or signal.SIGINT)}" if result.interrupted
                else f"stopped: {result.failure}")
         print(f"{why} at step {result.timesteps}: the checkpoint (last.zip, last_replay_buffer.pkl, "
               f"last_state.json) is in {run_dir}; resume with `{resume_command(args, out, run_dir)}`", flush=True)

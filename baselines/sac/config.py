@@ -119,7 +119,7 @@ class SACConfig:
     curve_window: int = 10
     seed: int = 1
     #: both cores: the environments step in processes of their own, in parallel, while the gradient steps
-    #: run on one torch thread (a second thread gains 1.2x alone and loses 4x when anything else runs)
+    #: run on one torch thread (a second thread gains little alone and loses much when anything else runs)
     threads: int = 1
     n_envs: int = 2
     #: start from this policy's weights (a path relative to the project root, or absolute); None: afresh

@@ -70,7 +70,7 @@ from workbench.lock import FolderLock
 from workbench.paths import PROJECT_ROOT, RUNS_DIR, SAC_DIR, SAC_DR_DIR, SAC_PAPER_DIR
 from workbench.references.protocol import TRAINING_CURVE_COLUMNS
 from workbench.sim.env import TASK1_GOALS, SwingUpEnv
-from workbench.worker import sigint_ignored
+from workbench.worker import exit_text, sigint_ignored, signal_name
 
 #: the policy set shipped with the workbench: training replaces it only when asked (``replace_shipped``)
 SHIPPED_DIR = SAC_DIR
@@ -245,7 +245,7 @@ class _Interrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM while training: the run stops, saves its checkpoint and returns (``signum`` says which)."""
 
     def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
+        super().__init__(signal_name(signum))
         self.signum = signum
 
 
@@ -359,9 +359,7 @@ def _dead_workers(env: Any) -> list[str]:
         if proc.is_alive():
             continue
         code = proc.exitcode
-        how = (f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 and
-               -code in signal.valid_signals() else f"exit code {code}")
-        dead.append(f"pid {proc.pid}, {how}")
+        dead.append(f"pid {proc.pid}, {exit_text(code)}")
     return dead
 
 

@@ -219,10 +219,11 @@ class TrajOptLQR(TrajOpt):
 
     ``reset(scenario)`` loads the same cached solution as ``trajopt`` (a missing one is the same
     clear error: run ``workbench optimize``) and designs the gains (once per process and
-    solution: the design costs far more than a step).  ``__call__`` returns the command ``{"q", "qd", "qdd"}`` of one feasible
-    motion; it passes the workbench's shaping unchanged.  Options (``--ref-opt``): the Bryson
-    tolerances of :class:`LQRWeights` and ``gain_scale`` (a factor on ``K``; 0 replays the plan
-    through the same integration, open loop).  ``log`` holds, per node, ``(t, x - x*, da)``.
+    solution: the design costs far more than a step).  ``__call__`` returns the command
+    ``{"q", "qd", "qdd"}`` of one feasible motion; it passes the workbench's shaping unchanged.
+    Options (``--ref-opt``): the Bryson tolerances of :class:`LQRWeights` and ``gain_scale`` (a
+    factor on ``K``; 0 replays the plan through the same integration, open loop).  ``log`` holds,
+    per node, ``(t, x - x*, da)``.
     """
 
     name = "trajopt-lqr"

@@ -639,9 +639,11 @@ class SwingUpOCP:
         """
         import multiprocessing as mp
 
+        from workbench.worker import can_fork
+
         signs = list(guesses)
         results: dict[float, Solution] = {}
-        if parallel and len(signs) > 1 and "fork" in mp.get_all_start_methods():
+        if parallel and len(signs) > 1 and can_fork():
             ctx = mp.get_context("fork")
             procs = []
             for sign in signs:

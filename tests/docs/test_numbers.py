@@ -11,7 +11,7 @@ import json
 import re
 from pathlib import Path
 
-from workbench.compare.config import DEFAULT_REFERENCES
+from workbench.compare import DEFAULT_REFERENCES
 from workbench.paper import INITIAL_ANGLES
 from workbench.scenario import Scenario
 

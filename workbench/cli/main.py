@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import gc
 import importlib
 import re
 import sys
@@ -151,17 +150,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The ``workbench`` console script: :func:`main`, then exit without collecting the heap.
-
-    At exit the interpreter runs a full garbage collection over everything still alive (after a
-    comparison: numba's, matplotlib's and the report's objects, ~0.7 s here) only to free memory
-    the operating system frees anyway.  Frozen, the heap is left out of it; the outputs are all
-    written and closed by then.  (Not in :func:`main`: a test calling it in-process keeps collecting.)
-    """
-    code = main()
-    sys.stdout.flush()
-    gc.freeze()
-    raise SystemExit(code)
+    """The ``workbench`` console script: :func:`main`, its return value the exit code."""
+    raise SystemExit(main())
 
 
 if __name__ == "__main__":  # pragma: no cover

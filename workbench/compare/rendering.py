@@ -1,10 +1,10 @@
 """The comparison's frames: render children started before the episodes, fed each trace as it is written.
 
-A render child (:func:`workbench.sim.render.worker`) spends about a second before its first
-frame -- its interpreter, ``mujoco``, the GL context, the scene -- and a fraction of that per
-filmstrip after it.  Started when the comparison starts, that second runs while this process
-imports, resolves the references and loads the kernels; each finished episode's job is sent at
-once, so the frames are done a moment after the last episode.  :class:`RenderPool` owns those
+A render child (:func:`workbench.sim.render.worker`) spends far longer before its first frame
+-- its interpreter, ``mujoco``, the GL context, the scene -- than on a filmstrip after it.
+Started when the comparison starts, that start-up runs while this process imports, resolves
+the references and loads the kernels; each finished episode's job is sent at once, so the
+frames are done a moment after the last episode.  :class:`RenderPool` owns those
 children for :class:`~.scheduler.Scheduler`:
 
 * the backends are tried in turn (:func:`~workbench.sim.render.candidate_backends`): a child that

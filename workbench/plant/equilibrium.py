@@ -47,7 +47,7 @@ def bracketed_root(f: Callable[[float], float], a: float, b: float, xtol: float 
     Inverse quadratic interpolation or the secant where they make progress, bisection where not
     (R. P. Brent, *Algorithms for Minimization without Derivatives*, 1973, ch. 4), to within
     ``xtol + 4 eps |x|``: what ``scipy.optimize.brentq`` does, written here because importing
-    ``scipy.optimize`` costs every process that starts an episode about 0.36 s.
+    ``scipy.optimize`` is a start-up cost every process that starts an episode would pay.
     """
     fa, fb = f(a), f(b)
     if fa == 0.0:

@@ -34,8 +34,9 @@ if TYPE_CHECKING:
 class PageFamily:
     """Consecutive pages of the report drawn by one call: their titles, the call, and a rough cost.
 
-    ``cost``: its drawing and writing time relative to the others' (seconds of the default
-    comparison here, ``benchmarks/compare.py``), to share the families out over processes.
+    ``cost``: its drawing and writing time relative to the others' (weights from the default
+    comparison's, ``benchmarks/compare.py``; only their ratios matter), to share the families out
+    over processes.
     """
 
     titles: tuple[str, ...]

@@ -32,9 +32,9 @@ Why 5 Hz by default: the swing's period is about 2.5 s, so 5 Hz gives ~12 decisi
 period, enough to pump in phase (the optimum reverses the elbows twice a period); the shaping's
 acceleration bound (10 rad/s^2) lets a command held for 200 ms move the elbow up to 0.2 rad
 from rest, four times what 100 ms allows, so an exploring agent's actions move the swing (at
-10 Hz under that bound, random actions barely do, and learning is slower); and 75 decisions per 15 s episode keep the credit-assignment horizon
-(``gamma = 0.99`` looks ~20 s ahead, past the episode) and the gradient-step budget of one
-update per decision affordable.
+10 Hz under that bound, random actions barely do, and learning is slower); and 75 decisions per
+15 s episode keep the credit-assignment horizon (``gamma = 0.99`` looks ~20 s ahead, past the
+episode) and the gradient-step budget of one update per decision affordable.
 
 Registered as ``workbench/SwingUp-v0`` by ``import workbench`` (which imports neither Gymnasium
 nor this module: the registration waits for Gymnasium's import, see :mod:`workbench`):

@@ -31,7 +31,6 @@ import numpy as np
 
 from workbench.errors import WorkbenchError
 from workbench.io import atomic_write_bytes
-from workbench.npz import deflated_zip, npy_bytes
 from workbench.plant.model import NV
 from workbench.plant.tasks import M1
 
@@ -119,13 +118,11 @@ class Trace:
             for name, a in arrays.items():
                 base = COMPACT_XOR.get(name)
                 members[name] = encode_column(a, _compact_dtype(name), None if base is None else arrays[base])
-            # an .npz as np.savez_compressed writes it, deflated by zlib-ng where installed (workbench.npz)
-            data = deflated_zip(((f"{name}.npy", npy_bytes(a)) for name, a in members.items()), _COMPACT_LEVEL)
         else:
-            buf = io.BytesIO()
-            np.savez_compressed(buf, **head, **self.arrays)
-            data = buf.getvalue()
-        atomic_write_bytes(Path(path), data)
+            members = {**head, **self.arrays}
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **members)
+        atomic_write_bytes(Path(path), buf.getvalue())
 
     @classmethod
     def load(cls, path: str | Path) -> Trace:
@@ -171,7 +168,6 @@ COMPACT_FORMAT = "workbench-trace-compact-1"
 COMPACT_XOR = {"tau_applied": "tau", "u_p_applied": "u_p"}
 #: columns kept in float64 in the compact layout (``t``: exact times, so instants are found exactly)
 COMPACT_FLOAT64 = ("t",)
-_COMPACT_LEVEL = 6  # deflate's default level (zlib-ng: ~47 ms a 15 s trace here; level 1: 20 % larger)
 _UINT = {4: np.uint32, 8: np.uint64}
 _FLOAT = {4: np.float32, 8: np.float64}
 

@@ -29,7 +29,7 @@ from workbench.scenario import Scenario
 from workbench.worker import WorkerProcess, can_fork
 
 NOTICE = "compiling kernels, once per machine ..."
-#: a warm-up still running after this long is compiling [s] (loading from a warm cache takes ~0.3 s)
+#: a warm-up still running after this long is compiling [s] (loading from a warm cache takes a fraction of it)
 NOTICE_AFTER_S = 1.5
 #: the steps the warm-up takes: enough to call every kernel of a control step and of its record
 WARMUP_STEPS = 5

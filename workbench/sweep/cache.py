@@ -191,8 +191,8 @@ def _walk(folder: str, exclude: Iterable[str] = ()) -> Iterator[str]:
 def code_digest(roots: Iterable[str] | None = None) -> str:
     """SHA-256 over the files of the workbench's packages (:func:`workbench_roots`): their names and bytes.
 
-    About 120 files, under 1 MB: a few milliseconds once their digests are remembered (a file is
-    read again only when its size or modification time changes).
+    Cheap once their digests are remembered: a file is read again only when its size or
+    modification time changes.
     """
     h = hashlib.sha256()
     for root in (workbench_roots() if roots is None else tuple(roots)):

@@ -1,0 +1,1 @@
+"""Helpers the tests of several modules share (no tests here)."""

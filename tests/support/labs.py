@@ -1,0 +1,7 @@
+"""The labs the tests run."""
+
+from __future__ import annotations
+
+from workbench.labs import LABS
+
+LAB_NUMBERS = sorted(LABS)

@@ -1,0 +1,13 @@
+"""Running ``workbench sweep`` on a tiny sweep."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+TINY = ["--reference", "hold", "--family", "delay", "--levels", "delay=0,2", "--duration", "0.05", "--workers", "1"]
+
+
+def run_sweep(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "workbench", "sweep", *args], capture_output=True, text=True,
+                          timeout=timeout)
