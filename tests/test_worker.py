@@ -68,6 +68,17 @@ def test_a_setup_that_fails_or_takes_too_long_is_a_failed_start(fork: bool) -> N
 
 
 @pytest.mark.parametrize("fork", MODES)
+def test_ready_returns_once_the_child_is_set_up_and_then_it_takes_jobs(fork: bool) -> None:
+    with _worker(fork, Setup(sleep_s=0.3), start_limit_s=30) as w:
+        t0 = time.monotonic()
+        assert w.ready() is None and w.is_ready and not w.busy
+        assert 0.3 <= time.monotonic() - t0 < 10  # waited for the setup, not for its start limit
+        assert w.ready() is None  # already set up: at once
+        out = w.run(Echo(1))
+        assert out.finished and w.starts == 1
+
+
+@pytest.mark.parametrize("fork", MODES)
 def test_one_caller_keeps_several_children_busy(fork: bool) -> None:
     workers = [_worker(fork) for _ in range(3)]
     try:

@@ -428,16 +428,17 @@ class WorkerProcess:
         except OSError as exc:
             return Outcome(DIED, detail=f"its process could not start: {exc.strerror or exc}", starting=True)
         try:
-            while not self._ready:
+            while True:
                 if (out := self.poll()) is not None:
                     return out
+                if self._ready:  # (told by that poll: nothing more comes until a job is sent)
+                    return None
                 if self._proc is None:
                     return Outcome(DIED, detail="its process ended", starting=True)
                 wait([self])
         except BaseException:
             self.kill()
             raise
-        return None
 
     # ------------------------------------------------------------------ internals
     def _ended(self, out: Outcome) -> Outcome:
