@@ -4,7 +4,9 @@ dead kernels and time limits, and where the kernel runs."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +15,20 @@ from workbench.cli.main import main
 from workbench.labs import LABS
 from workbench.labs.checker import check
 from workbench.labs.notebook import start
+
+
+def _our_kernels() -> list[int]:
+    """The pids of the notebook kernels this process started and that still run."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (stat.parent / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == os.getpid() and b"ipykernel_launcher" in cmd:
+            out.append(int(stat.parent.name))
+    return out
 
 
 # --------------------------------------------------------------------------- lab check
@@ -26,6 +42,8 @@ def test_starter_runs_in_quick_mode_with_its_exercises_open(number: int, tmp_pat
     assert [o.status for _, o in report.results] and all(o.status in ("open", "fail") for _, o in report.results)
     assert report.exit_code == 1
     assert report.execution.wall_s < 45.0
+    if Path("/proc/self/stat").exists():
+        assert not _our_kernels()  # the check shut its kernel down: a course's machine does not collect them
 
 
 @pytest.mark.parametrize("number", [1, 2, 4])

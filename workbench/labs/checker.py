@@ -200,7 +200,8 @@ def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -
             p for p in (str(PROJECT_ROOT), os.environ.get("PYTHONPATH", "")) if p)}
         with (tmp / "kernel.log").open("w") as log:
             try:
-                client.execute(stderr=log, stdout=log, env=env)
+                # cleanup_kc: the kernel is shut down at the end (with a kernel manager passed in it is not by default)
+                client.execute(stderr=log, stdout=log, env=env, cleanup_kc=True)
             except DeadKernelError:
                 cell = run.cells[current["index"]]
                 problem = CellProblem(cell.metadata.get(INDEX_KEY, 0), cell_label(cell), "killed the kernel (it "
