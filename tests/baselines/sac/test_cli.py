@@ -40,9 +40,9 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-@pytest.fixture(autouse=True)
+@pytest.fixture
 def no_training(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every case is refused up front: a SAC update, an environment step or a worker start fails it."""
+    """A case that must be refused up front: a SAC update, an environment step or a worker start fails it."""
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
@@ -85,6 +85,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 
 
 # ---------------------------------------------------------------------- --init-policy
+@pytest.mark.usefixtures("no_training")
 @pytest.mark.parametrize("keep", [0.5, 0.98, 0.0], ids=["half", "last-bytes", "empty"])
 def test_truncated_init_policy_is_refused(copy: Path, capsys: pytest.CaptureFixture, keep: float) -> None:
     policy = copy / "broken.zip"
@@ -96,6 +97,7 @@ def test_truncated_init_policy_is_refused(copy: Path, capsys: pytest.CaptureFixt
     assert not (copy / "r2" / "last.zip").exists() and not (copy / "o2" / "policy.zip").exists()
 
 
+@pytest.mark.usefixtures("no_training")
 def test_init_policy_that_is_not_a_policy_is_refused(copy: Path, capsys: pytest.CaptureFixture) -> None:
     text = copy / "notes.zip"
     text.write_text("not an archive\n")
@@ -105,6 +107,7 @@ def test_init_policy_that_is_not_a_policy_is_refused(copy: Path, capsys: pytest.
 
 
 # ---------------------------------------------------------------------- --resume
+@pytest.mark.usefixtures("no_training")
 @pytest.mark.parametrize("name", ["last.zip", "last_replay_buffer.pkl"])
 @pytest.mark.parametrize("keep", [0.5, 0.999], ids=["half", "last-bytes"])
 def test_resume_from_a_truncated_checkpoint_is_refused(copy: Path, capsys: pytest.CaptureFixture, name: str,
@@ -118,6 +121,7 @@ def test_resume_from_a_truncated_checkpoint_is_refused(copy: Path, capsys: pytes
     assert _snapshot(run) == before  # the checkpoint is left as it was, to be repaired or restarted
 
 
+@pytest.mark.usefixtures("no_training")
 @pytest.mark.parametrize("name", ["last.zip", "last_replay_buffer.pkl"])
 def test_resume_from_an_older_truncated_checkpoint_is_refused(copy: Path, capsys: pytest.CaptureFixture,
                                                               name: str) -> None:
@@ -132,6 +136,7 @@ def test_resume_from_an_older_truncated_checkpoint_is_refused(copy: Path, capsys
     assert str(run / name) in err and "truncated" in err
 
 
+@pytest.mark.usefixtures("no_training")
 def test_resume_without_the_replay_buffer_is_refused(copy: Path, capsys: pytest.CaptureFixture) -> None:
     run = copy / "run"
     (run / "last_replay_buffer.pkl").unlink()
@@ -140,6 +145,7 @@ def test_resume_without_the_replay_buffer_is_refused(copy: Path, capsys: pytest.
     assert "last_replay_buffer.pkl" in err
 
 
+@pytest.mark.usefixtures("no_training")
 def test_resume_from_a_corrupt_state_is_refused(copy: Path, capsys: pytest.CaptureFixture) -> None:
     run = copy / "run"
     _truncate(run / "last_state.json")
@@ -148,6 +154,7 @@ def test_resume_from_a_corrupt_state_is_refused(copy: Path, capsys: pytest.Captu
     assert "last_state.json" in err
 
 
+@pytest.mark.usefixtures("no_training")
 def test_resume_refuses_options_it_would_ignore(copy: Path, capsys: pytest.CaptureFixture) -> None:
     """--resume continues with the checkpoint's settings: an option that would change one is refused, not dropped."""
     dirs = ["--out", str(copy / "out"), "--run-dir", str(copy / "run")]
@@ -171,6 +178,7 @@ CONFIG_VALUES = [  # (key, bad value, what the message must name besides the key
 ]
 
 
+@pytest.mark.usefixtures("no_training")
 @pytest.mark.parametrize(("key", "value", "word"), CONFIG_VALUES,
                          ids=[f"{k}={v!r}" for k, v, _ in CONFIG_VALUES])
 def test_config_with_a_bad_value_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture, key: str, value: Any,
@@ -183,6 +191,7 @@ def test_config_with_a_bad_value_is_refused(tmp_path: Path, capsys: pytest.Captu
     assert not (tmp_path / "o").exists() and not (tmp_path / "r").exists()
 
 
+@pytest.mark.usefixtures("no_training")
 def test_config_with_an_unknown_key_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     meta = tmp_path / "metadata.json"
     meta.write_text(json.dumps({"config": {"gama": 0.9}}))
@@ -190,6 +199,7 @@ def test_config_with_an_unknown_key_is_refused(tmp_path: Path, capsys: pytest.Ca
     assert str(meta) in err and "'gama'" in err and "gamma" in err
 
 
+@pytest.mark.usefixtures("no_training")
 @pytest.mark.parametrize("text", ["", "{", "[]", '{"config": 3}'], ids=["empty", "broken", "list", "config-int"])
 def test_config_that_is_not_a_metadata_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture, text: str) -> None:
     meta = tmp_path / "metadata.json"
@@ -199,6 +209,7 @@ def test_config_that_is_not_a_metadata_is_refused(tmp_path: Path, capsys: pytest
 
 
 # ---------------------------------------------------------------------- the neighbours: options and folders
+@pytest.mark.usefixtures("no_training")
 @pytest.mark.parametrize("argv", [["--steps", "-5"], ["--steps", "0"], ["--steps", "1e3"], ["--gamma", "high"],
                                   ["--n-envs", "0"], ["--eval-q2-0", "5"], ["--net", "0"]],
                          ids=lambda a: " ".join(a))
@@ -207,6 +218,7 @@ def test_bad_option_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture, ar
     assert argv[1] in err
 
 
+@pytest.mark.usefixtures("no_training")
 @pytest.mark.parametrize("option", ["--out", "--run-dir"])
 def test_folder_that_is_a_file_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture, option: str) -> None:
     file = tmp_path / "a-file"
@@ -217,6 +229,7 @@ def test_folder_that_is_a_file_is_refused(tmp_path: Path, capsys: pytest.Capture
     assert file.read_text() == "x"
 
 
+@pytest.mark.usefixtures("no_training")
 def test_out_that_holds_more_than_a_set_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     """The set is swapped in as a whole folder: not the current folder, not one that holds folders."""
@@ -231,6 +244,7 @@ def test_out_that_holds_more_than_a_set_is_refused(tmp_path: Path, capsys: pytes
     assert sorted(p.name for p in (tmp_path / "project").iterdir()) == ["src"]
 
 
+@pytest.mark.usefixtures("no_training")
 def test_run_dir_that_holds_a_policy_set_is_refused(copy: Path, capsys: pytest.CaptureFixture) -> None:
     """The run's metadata.json, reward_curve.csv and eval.csv would replace a set's (a shipped one, say)."""
     before = _snapshot(copy / "out")
@@ -239,6 +253,7 @@ def test_run_dir_that_holds_a_policy_set_is_refused(copy: Path, capsys: pytest.C
     assert _snapshot(copy / "out") == before
 
 
+@pytest.mark.usefixtures("no_training")
 def test_cli_train_refuses_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["train", "sac", "--reward", "bogus"])
