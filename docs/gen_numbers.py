@@ -5,6 +5,8 @@ Sources:
 * the shipped SAC sets (``models/<set>/metadata.json``): run budget, the selected policy's
   episodes and wall time, its evaluation peaks, sample efficiency;
 * the shipped trajectory optimisations (``models/trajopt/*.npz``, their ``meta``): predicted peaks;
+* the code's defaults that the derivation pages quote (``OBSERVER_GAIN``, ``StateEstimate``'s
+  and ``EnergyPumping``'s keyword defaults), so that a changed default fails the check;
 * one default ``workbench compare`` (its ``metrics.json``, given with ``--compare``): the results
   table.  A comparison is not shipped, so its rows are kept in ``numbers.json`` with the commit and
   date they were generated at, until the next ``--compare``.
@@ -89,9 +91,33 @@ def compare_numbers(metrics: Path) -> dict:
             "commit": commit.stdout.strip() or "unknown", "date": datetime.date.today().isoformat(), "rows": rows}
 
 
+def _defaults(fn) -> dict:
+    import inspect
+    return {k: v.default for k, v in inspect.signature(fn).parameters.items()
+            if isinstance(v.default, (int, float)) and not isinstance(v.default, bool)}
+
+
+def code_numbers() -> dict:
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from baselines.energy import EnergyPumping
+    from workbench.control.kernels.observer import LAG_MAX
+    from workbench.control.robust import OBSERVER_GAIN, ObserverController, StateEstimate
+    observer = _defaults(ObserverController.__init__)
+    return {
+        "source": "workbench/control/robust.py, workbench/control/kernels/observer.py, baselines/energy.py",
+        "observer": {"observer_gain": OBSERVER_GAIN, "latency_s": observer["latency_s"], "lag_max_steps": LAG_MAX},
+        "estimator": {k: v for k, v in _defaults(StateEstimate.__init__).items()
+                      if k in ("noise_q", "noise_qdot", "accel_std")},
+        "energy_law": {k: v for k, v in _defaults(EnergyPumping.__init__).items()
+                       if k in ("phase_deg", "phase_slope_deg", "phase_saturation_rad", "final_lead",
+                                "final_late", "rate_hz")},
+    }
+
+
 def compute(compare: dict) -> dict:
     return {"generated_by": "docs/gen_numbers.py", "sac": sac_numbers(), "trajopt": trajopt_numbers(),
-            "compare": compare}
+            "defaults": code_numbers(), "compare": compare}
 
 
 # --- rendering: one function per block name -------------------------------------------------------
@@ -167,6 +193,60 @@ def render_trajopt_table(n: dict) -> str:
     return "\n\n" + "\n".join(lines) + "\n\n"
 
 
+def render_observer_options(n: dict) -> str:
+    o, e = n["defaults"]["observer"], n["defaults"]["estimator"]
+    lines = ["| option | default | meaning |", "| --- | --- | --- |",
+             f"| `observer_gain` | {o['observer_gain']:g} rad/s (`OBSERVER_GAIN`) "
+             "| `K_O`; 0 keeps the bookkeeping (the predicted acceleration) without estimating |",
+             "| `arm_observer_gain` | `observer_gain` | the arm joints' own `K_O` |",
+             f"| `latency_s` | {o['latency_s']:g} | the actuation latency the residual assumes "
+             f"(whole steps, up to `LAG_MAX` = {o['lag_max_steps']} steps) |",
+             f"| `noise_q`, `noise_qdot` | {1e3 * e['noise_q']:g} mrad, {1e3 * e['noise_qdot']:g} mrad/s "
+             "| the sensor noise the filter is designed for |",
+             f"| `accel_std` | {e['accel_std']:g} rad/s^2 | the acceleration the model may miss "
+             "(the filter's process noise) |"]
+    return "\n\n" + "\n".join(lines) + "\n\n"
+
+
+def render_observer_gain(n: dict) -> str:
+    return f"{n['defaults']['observer']['observer_gain']:g} rad/s"
+
+
+def render_estimator_noise(n: dict) -> str:
+    e = n["defaults"]["estimator"]
+    return (f"`noise_q = {1e3 * e['noise_q']:g} mrad`, `noise_qdot = {1e3 * e['noise_qdot']:g} mrad/s` "
+            f"and an acceleration the model may miss of `accel_std = {e['accel_std']:g} rad/s^2`")
+
+
+def render_energy_phase(n: dict) -> str:
+    e = n["defaults"]["energy_law"]
+    return (f"`psi_0 = {e['phase_deg']:g} deg`, `k_psi = {e['phase_slope_deg']:g} deg/rad`, "
+            f"`rho_sat = {e['phase_saturation_rad']:g} rad`")
+
+
+def render_energy_final(n: dict) -> str:
+    e = n["defaults"]["energy_law"]
+    return f"`f_late = {e['final_late']:g}`, `f_lead = {e['final_lead']:g}`"
+
+
+def render_energy_rate(n: dict) -> str:
+    return f"{n['defaults']['energy_law']['rate_hz']:g} Hz"
+
+
+def render_trajopt_lqr_table(n: dict) -> str:
+    groups = _by_reference(n)
+    lqr = {r["q2_0"]: r for r in groups["trajopt-lqr"]}
+    lines = ["| q2_0 [rad] | replay peak [rad] | LQR peak [rad] | difference | torque peak ratio replay / LQR "
+             "| task 1 max (LQR): y_e [mm], orientation [mrad] |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in groups["trajopt"]:
+        s = lqr[r["q2_0"]]
+        lines.append(f"| {_angles(r['q2_0'])} | {r['peak_q2_rad']:.4f} | {s['peak_q2_rad']:.4f} "
+                     f"| {100 * (s['peak_q2_rad'] / r['peak_q2_rad'] - 1):+.2f} % "
+                     f"| {r['torque_peak_ratio']:.2f} / {s['torque_peak_ratio']:.2f} "
+                     f"| {s['y_e_max_mm']:.2g}, {s['orientation_max_mrad']:.2g} |")
+    return "\n\n" + "\n".join(lines) + "\n\n"
+
+
 RENDER = {name[len("render_"):].replace("_", "-"): f for name, f in globals().copy().items()
           if name.startswith("render_")}
 
@@ -184,7 +264,7 @@ def problems(numbers: dict) -> list[str]:
     """What differs: ``numbers.json`` from the artefacts, a page's block from ``numbers.json``."""
     out = []
     fresh = compute(numbers["compare"])
-    for key in ("sac", "trajopt"):
+    for key in ("sac", "trajopt", "defaults"):
         if fresh[key] != numbers[key]:
             out.append(f"docs/numbers.json [{key!r}] differs from the shipped artefacts: {REFRESH}")
     for page in PAGES:

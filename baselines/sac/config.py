@@ -6,7 +6,7 @@ defaults quickly (:mod:`baselines.sac.cli` reads its argparse defaults from here
 The defaults of :class:`SACConfig` are the shipped ``sac`` policy's configuration; each shipped
 policy set (``models/sac``, ``models/sac-paper``, ``models/sac-dr``) is one :data:`PRESETS` entry,
 reproduced by ``workbench train sac --preset NAME`` (or ``--config its/metadata.json``), and
-``tests/test_sac.py`` checks that each preset equals the configuration its set records.
+``tests/baselines/sac/test_config.py`` checks that each preset equals the configuration its set records.
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ Riccati recursion, written here in numpy,
 
 gives ``da_k = -K_k dx_k``.  python-control's ``dlqr`` solves the stationary problem only; it checks
 (2): frozen at one node, the recursion converges to ``control.dlqr``'s gain (:func:`frozen_gain`,
-``tests/test_trajopt_lqr.py``).  Weights by Bryson's rule, ``Q = diag(1/dx_max^2)``,
+``tests/baselines/trajopt/test_lqr.py``).  Weights by Bryson's rule, ``Q = diag(1/dx_max^2)``,
 ``R = diag(1/da_max^2)`` (:class:`LQRWeights`).
 
 The command (:class:`TrajOptLQR`): at each node ``t_k = k h`` the swing state is measured from the

@@ -22,7 +22,7 @@ q2's axis.  ``qdot2 = (p2 - M[q2,:] B[:, 1:] (qd5, qd7)) / (M[q2,:] B[:, 0])`` i
 in the elbow velocities (they may jump without an impulse in the model).  Torques on every
 joint follow from the RNEA, ``tau = ID(q, qdot, qddot)`` with ``qdd2`` from ``tau[q2] = 0``
 (``ID`` is affine in ``qddot``), and the platform wrench from ``u_p = J_u^{-T} tau[0:3]``.
-``tests/test_trajopt.py`` checks the reduction against MuJoCo: task-1 error zero and equal to
+``tests/baselines/trajopt/test_ocp.py`` checks the reduction against MuJoCo: task-1 error zero and equal to
 ``consistent_configuration``; ``tau[q2] = 0`` and the torques from ``mj_inverse``; ``p2`` and
 ``dp2/dt`` against finite differences of MuJoCo's ``M qdot``; ``u_p`` with MuJoCo's ``J_u``.
 

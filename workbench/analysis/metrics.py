@@ -1,7 +1,7 @@
 """Trace -> metrics: swing amplitude, task-1 error, platform thrust, limit use, energy.
 
 The metrics are typed (frozen dataclasses); :meth:`EpisodeMetrics.to_dict` is one element of
-``metrics.json`` (its keys pinned by ``tests/test_compare.py``) and :meth:`EpisodeMetrics.flat` one row of
+``metrics.json`` (its keys pinned by ``tests/results/test_compare.py``) and :meth:`EpisodeMetrics.flat` one row of
 ``metrics.csv`` (dotted keys, ``task1.y_e_max_mm``).  A comparison adds ``time_to_reach``,
 ``optimality_gap``, ``reference_spec`` and ``trace``; ``workbench simulate`` writes the core keys.
 

@@ -7,7 +7,7 @@
 MuJoCo already holds in ``d``.  It is composed with a clear controller, which holds the
 settings and answers the analysis queries it does not re-implement (``decompose``,
 ``mu_product``, ``tau_u``, ``J_bar_at``); ``J_bar_dot`` is analytic here.  The clear
-implementation stays the oracle (``tests/test_fast.py``).
+implementation stays the oracle (``tests/control/test_compiled.py``).
 
 What makes it fast, and the derivations behind the kernels: ``docs/compiled_controller.md``;
 the kernels: :mod:`workbench.control.kernels`; the buffer layout: :mod:`workbench.control.layout`.
@@ -126,7 +126,7 @@ class FastHierarchicalController:
     """The hierarchical controller of paper eq. 9 with a compiled per-step kernel.
 
     Same constructor, settings and results as :class:`HierarchicalController` (to ~1e-12
-    relative per step; ``tests/test_fast.py``); ``compute`` reads ``d``'s position-stage
+    relative per step; ``tests/control/test_compiled.py``); ``compute`` reads ``d``'s position-stage
     quantities (``cdof``, ``cinert``, ``crb``, site pose, actuator moments) and ``qpos``/``qvel``.
 
     ``ControlOutput.cond`` is ``sigma_max(J_bar) sigma_max(J_bar^-1)`` by a Newton iteration

@@ -43,7 +43,7 @@ def make_controller(plant: Plant, mode: Mode = "passive", impl: Literal["fast", 
 
     ``impl="fast"`` (default) gives the compiled implementations; ``impl="clear"`` the oracle
     :class:`HierarchicalController` (``nominal`` only), equal to the compiled one to ~1e-11
-    relative (``tests/test_fast.py``).  ``options``: the hierarchy's (gains, ``cond_limit``, ...)
+    relative (``tests/control/test_compiled.py``).  ``options``: the hierarchy's (gains, ``cond_limit``, ...)
     and the variant's (:data:`OBSERVER_OPTIONS`, :data:`ESTIMATOR_OPTIONS`).
     """
     if name not in CONTROLLERS:

@@ -50,8 +50,9 @@ from workbench.plant.model import ARM, NV, Plant
 from workbench.plant.perturbation import NominalModelController, Sensor
 from workbench.plant.tasks import Task1Reference
 
-#: the observer's default bandwidth K_O [rad/s]: it survives an actuation latency of up to 11 ms, past
-#: the 10 ms asked for (docs/observer.md, "The gain": K_O times the latency it tolerates stays ~0.3-0.6)
+#: the observer's default bandwidth K_O [rad/s]: chosen so that the loop stays stable under the 10 ms
+#: actuation latency the sweep asks for (a higher gain rejects more and tolerates less latency:
+#: docs/observer.md, "The gain"; ``python benchmarks/observer.py`` measures the trade)
 OBSERVER_GAIN = 25.0
 
 

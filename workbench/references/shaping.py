@@ -10,13 +10,13 @@
   within the limits.  The design and why it was preferred to Ruckig: ``docs/shaping.md``.
 * :class:`FastReferenceLimiter` (``accel_limit = inf``): bounds and rate only, no acceleration
   bound; :class:`ReferenceLimiter` is its clear numpy version
-  (``tests/test_fast.py`` holds the two equal).
+  (``tests/references/test_shaping.py`` holds the two equal).
 
 Speed: the closed loop runs :class:`ReferenceShaper`'s arithmetic compiled
 (:func:`compiled_shaper_step`, one numba call a step writing the command into preallocated
 arrays; its state moves in and out with :meth:`ReferenceShaper.export_state` /
 :meth:`ReferenceShaper.import_state`); :meth:`ReferenceShaper.step` stays the plain-Python
-version, which ``tests/test_fast.py`` holds the compiled one equal to, bit for bit.
+version, which ``tests/references/test_shaping.py`` holds the compiled one equal to, bit for bit.
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ class ReferenceLimiter:
 class FastReferenceLimiter(ReferenceLimiter):
     """:class:`~workbench.references.shaping.ReferenceLimiter` with the same arithmetic on Python floats.
 
-    ``step`` returns what the parent's returns (``tests/test_fast.py`` holds the two equal on
+    ``step`` returns what the parent's returns (``tests/references/test_shaping.py`` holds the two equal on
     random sequences) at a fraction of the cost; while nothing changes it returns the previous
     :class:`TaskReference` itself.  ``q`` reads and writes like the parent's array.
     """

@@ -16,7 +16,7 @@ moves in at the start of :meth:`ClosedLoop.advance` and back at its end); with t
 controller (:class:`FastHierarchicalController`) the loop calls its kernel directly
 (:meth:`~FastHierarchicalController.kernel_call`: the same call :meth:`compute_ctrl` makes,
 into a buffer the loop owns, without an output object a step).  Both give what the plain
-Python path gives, bit for bit (``tests/test_fast.py``); any other shaper or controller takes
+Python path gives, bit for bit (``tests/sim/test_closed_loop.py``); any other shaper or controller takes
 that plain path.
 
 A perturbed plant (``effects``: :class:`~workbench.plant.perturbation.PlantEffects`, built by

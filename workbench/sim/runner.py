@@ -25,7 +25,7 @@ Speed (``benchmarks/step.py``): per step the loop makes one compiled call that r
 step into a preallocated array and checks the next state for divergence; the trace's fields
 are split from that array, and the Euler angles computed from the recorded rotation
 matrices, at the end (:meth:`~workbench.sim.trace.Trace.from_record`).  The trace equals that
-of the plain per-step loop bit for bit (``tests/test_fast.py``).
+of the plain per-step loop bit for bit (``tests/sim/test_closed_loop.py``).
 """
 
 from __future__ import annotations
