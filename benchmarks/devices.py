@@ -32,7 +32,7 @@ _RUN = ("import sys; from workbench.cli.main import entry; "
 WARM = {
     "all devices": "",
     "report drawn by one process": "import workbench.report.build as b; b.report_parts = lambda result: 1",
-    "report imported after the episodes": "import workbench.compare.runner as r; r.import_report = lambda: None",
+    "heap not frozen at exit": "import gc; gc.freeze = lambda: None",
 }
 FRESH = {
     "all devices": "",

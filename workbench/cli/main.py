@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import gc
 import importlib
 import re
 import sys
@@ -150,8 +151,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The ``workbench`` console script: :func:`main`, its return value the exit code."""
-    raise SystemExit(main())
+    """The ``workbench`` console script: :func:`main`, its return value the exit code.
+
+    The heap is frozen before the exit: the interpreter's final garbage collection would walk
+    every object still alive (numba's, matplotlib's, the report's) only to free memory the
+    operating system frees anyway; every output is written and closed by then.  Not in
+    :func:`main`: a test calling it in-process keeps collecting.
+    """
+    code = main()
+    sys.stdout.flush()
+    gc.freeze()
+    raise SystemExit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

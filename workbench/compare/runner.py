@@ -62,11 +62,6 @@ def add_optimality_gaps(episodes: Sequence[EpisodeOutcome]) -> None:
         e.metrics = e.metrics.with_comparison(optimality_gap=gap)
 
 
-def import_report() -> None:
-    """The report's modules (matplotlib), imported while the episodes run rather than after them."""
-    import workbench.report.build  # noqa: F401
-
-
 def refuse_unresolved(refs: Sequence[ReferenceInfo]) -> None:
     """A named reference that did not resolve: one line naming it and what is allowed (exit code 2)."""
     bad = [r for r in refs if r.error is not None]
@@ -92,7 +87,7 @@ def run(config: CompareConfig, staging: Path) -> CompareResult:
             refuse_unresolved(refs)
         if any(r.error is None for r in refs):
             warm_up(config.base)  # compile here, once: the forked episodes inherit it and time none of it
-        scheduler = Scheduler(config, staging, refs, renders, idle=import_report)
+        scheduler = Scheduler(config, staging, refs, renders)
         scheduler.run()
     finally:
         renders.kill()

@@ -25,7 +25,7 @@ import multiprocessing as mp
 import re
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -104,12 +104,11 @@ class Scheduler:
     """Keeps up to ``jobs`` children busy with the episodes and the analysis; the frames beside them.
 
     ``renders``: the comparison's render children, started before the references were resolved
-    (:meth:`render_pool`); by default started here.  ``idle``: called once, when the first children
-    have their episodes (this process waits on them then: say, to import what comes after).
+    (:meth:`render_pool`); by default started here.
     """
 
     def __init__(self, config: CompareConfig, staging: Path, refs: list[ReferenceInfo],
-                 renders: RenderPool | None = None, idle: Callable[[], Any] | None = None) -> None:
+                 renders: RenderPool | None = None) -> None:
         self.config = config
         self.staging = staging
         (staging / "traces").mkdir(parents=True, exist_ok=True)
@@ -121,7 +120,6 @@ class Scheduler:
         self.children: list[_Child] = []
         self.costs: dict[str, list[float]] = {}  # each reference's finished episodes' wall times [s]
         self.analysis: dict[str, Any] | None = None
-        self.idle = idle
         self._analysis_due = False
         self.renders = renders if renders is not None else self.render_pool(config, staging)
         self.render = self.renders.summary
@@ -256,9 +254,6 @@ class Scheduler:
             while True:
                 while self._running < self.config.jobs and (self.pending or self._analysis_due):
                     self._start_next()
-                if self.idle is not None:
-                    self.idle, idle = None, self.idle
-                    idle()
                 if not self.pending and not any(c.episode is not None for c in self.children):
                     renders.close()  # no episode is left to give it a job
                 elif not self.pending:  # the free slots can take render children for a long queue
