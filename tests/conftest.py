@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,15 @@ from workbench.control import HierarchicalController
 from workbench.plant.model import Plant
 from workbench.scenario import Scenario
 from workbench.sim.runner import Episode
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Ctrl-C's tests send SIGINT to this process and its children.  A shell without job control starts a
+    background command (``pytest &``, ``nohup``) with SIGINT ignored, which a training keeps ignored (as
+    nohup asks) and every child inherits; the suite restores Python's own handler so that it tests
+    what a terminal's Ctrl-C does however it was launched."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")
