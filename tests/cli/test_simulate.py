@@ -9,6 +9,7 @@ import pytest
 
 from tests.support.cli import run_cli
 from tests.support.failing_references import one_line
+from tests.support.sweeps import FIXED_TARGET
 from workbench.cli import main
 
 
@@ -19,7 +20,8 @@ def test_simulate_and_sweep_refuse_a_reference_that_does_not_resolve(unresolved,
     err = one_line(capsys.readouterr().err)
     assert named in err and allowed in err and not j.exists(), err
     out = tmp_path / "sweep"
-    assert main(["sweep", "--reference", spec, "--family", "payload_mass", "--duration", "0.1", "--out", str(out)]) == 2
+    assert main(["sweep", *FIXED_TARGET,
+                 "--reference", spec, "--family", "payload_mass", "--duration", "0.1", "--out", str(out)]) == 2
     err = one_line(capsys.readouterr().err)
     assert named in err and allowed in err and not out.exists(), err
 

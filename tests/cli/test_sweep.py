@@ -14,7 +14,7 @@ import time
 import pytest
 
 from tests.support.sweep_cli import TINY, run_sweep
-from tests.support.sweeps import run_cli
+from tests.support.sweeps import FIXED_TARGET, run_cli
 
 
 def one_line(r: subprocess.CompletedProcess) -> str:
@@ -167,18 +167,33 @@ def test_list_shows_every_family_with_its_unit_and_default_levels() -> None:
     (["--seeds", "x"], "x"),
     (["--success-fraction", "1.5"], "1.5"),
     (["--scheduler", "localhost"], "localhost"),
+    (["--target-rad", "0"], "0"),
+    (["--target-rad", "2"], "2"),
+    (["--target-rad", "nan"], "nan"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, word, tmp_path) -> None:
-    r = run_cli("sweep", *args, "--out", str(tmp_path / "out"))
+    r = run_cli("sweep", *FIXED_TARGET, *args, "--out", str(tmp_path / "out"))
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0], r.stderr
     assert not (tmp_path / "out").exists()
 
 
+def test_a_horizon_the_optimum_has_no_plan_for_needs_a_fixed_target(tmp_path) -> None:
+    """The default target comes from the optimum's nominal episodes; where it cannot run them (no plan for a 0.1 s
+    horizon), the sweep is refused before any work, naming the way out."""
+    r = run_cli("sweep", "--reference", "hold", "--family", "delay", "--levels", "delay=0", "--duration", "0.1",
+                "--workers", "1", "--out", str(tmp_path / "out"))
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "trajopt" in lines[0] and "--target-rad" in lines[0], r.stderr
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path) -> None:
     address = f"tcp://127.0.0.1:{_free_port()}"
-    r = run_cli("sweep", "--scheduler", address, "--connect-timeout", "1", "--reference", "hold", "--family", "delay",
+    r = run_cli("sweep", *FIXED_TARGET,
+                "--scheduler", address, "--connect-timeout", "1", "--reference", "hold", "--family", "delay",
                 "--levels", "delay=0", "--duration", "0.1", "--out", str(tmp_path / "out"))
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
@@ -189,7 +204,7 @@ def test_a_second_sweep_on_the_same_out_is_refused_naming_the_first(broken_refs,
     import threading
 
     out = tmp_path / "out"
-    first = subprocess.Popen([sys.executable, "-m", "workbench", "sweep", "--reference",
+    first = subprocess.Popen([sys.executable, "-m", "workbench", "sweep", *FIXED_TARGET, "--reference",
                               f"{broken_refs / 'blocks.py'}:Blocks", "--family", "delay", "--levels", "delay=0",
                               "--duration", "0.05", "--episode-timeout", "60", "--workers", "1", "--out", str(out)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -207,14 +222,16 @@ def test_a_second_sweep_on_the_same_out_is_refused_naming_the_first(broken_refs,
     try:
         assert running.wait(120) and first.poll() is None, said  # its episode is blocked: it holds its folders
         assert f"pid {first.pid} " in (out / ".workbench.lock").read_text()
-        second = run_cli("sweep", "--reference", "hold", "--family", "delay", "--levels", "delay=0", "--duration",
+        second = run_cli("sweep", *FIXED_TARGET,
+                         "--reference", "hold", "--family", "delay", "--levels", "delay=0", "--duration",
                          "0.05", "--workers", "1", "--out", str(out))
         assert second.returncode == 2, second.stderr
         lines = second.stderr.strip().splitlines()
         assert len(lines) == 1 and "--out" in lines[0] and f"pid {first.pid}" in lines[0], second.stderr
         assert not (out / "sweep.json").exists()
         # and a run on its cache folder, given as --cache-dir beside another --out
-        third = run_cli("sweep", "--reference", "hold", "--family", "delay", "--levels", "delay=0", "--duration",
+        third = run_cli("sweep", *FIXED_TARGET,
+                        "--reference", "hold", "--family", "delay", "--levels", "delay=0", "--duration",
                         "0.05", "--workers", "1", "--out", str(tmp_path / "other"), "--cache-dir", str(out / "cache"))
         assert third.returncode == 2 and "--cache-dir" in third.stderr and f"pid {first.pid}" in third.stderr, \
             third.stderr
@@ -228,6 +245,7 @@ def test_a_second_sweep_on_the_same_out_is_refused_naming_the_first(broken_refs,
         reader.join(5)
     assert first.returncode == 130
     # the lock went with the first run: the next one runs
-    r = run_cli("sweep", "--reference", "hold", "--family", "delay", "--levels", "delay=0", "--duration", "0.05",
+    r = run_cli("sweep", *FIXED_TARGET,
+                "--reference", "hold", "--family", "delay", "--levels", "delay=0", "--duration", "0.05",
                 "--workers", "1", "--out", str(out))
     assert r.returncode == 0, r.stderr

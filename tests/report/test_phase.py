@@ -14,7 +14,14 @@ from workbench.report import build_pages, page_plan
 from workbench.report.figures import figure_set
 from workbench.report.format import colours
 from workbench.report.overlays import overlay_page
-from workbench.report.phase import PHASE_TITLE, first_swing, phase_pages, swing_constants, swing_phase
+from workbench.report.phase import (
+    PHASE_TITLE,
+    first_swing,
+    phase_pages,
+    swing_centre,
+    swing_constants,
+    swing_phase,
+)
 
 
 # ----------------------------------------------------------------------------- the phase
@@ -30,6 +37,23 @@ def test_the_phase_counts_swings_from_the_positive_extreme() -> None:
     assert np.all(np.diff(wrong) > 0)
     # at rest there is no phase
     assert np.isnan(swing_phase(np.full(5, q2_eq), np.zeros(5), q2_eq, OMEGA)).all()
+
+
+def test_a_swing_about_a_shifted_centre_still_counts_its_swings() -> None:
+    """A held elbow posture shifts the centre the platform swings about (0.12 rad here, a swing of 0.07 rad
+    about it, like sac-paper's from rest): about the home pose's q2_eq the phase would stand still; about the
+    centre (the mean over a period) it advances one swing per period, also for a growing swing."""
+    t = np.arange(0, 15, DT)
+    for a in (0.07 + 0 * t, 0.05 + 0.03 * t):  # steady, and growing
+        q2 = 0.12 + a * np.cos(OMEGA * t)
+        q2dot = np.gradient(q2, t)
+        centre = swing_centre(t, q2, OMEGA)
+        assert np.allclose(centre, 0.12, atol=0.1 * a.max())
+        psi = swing_phase(q2, q2dot, centre, OMEGA)
+        assert psi[-1] - psi[0] == pytest.approx(OMEGA * (t[-1] - t[0]), rel=0.02)
+        if a.max() < 0.12:  # about the home pose's q2_eq, a swing that never crosses it has no phase
+            stuck = swing_phase(q2, q2dot, 0.0, OMEGA)
+            assert abs(stuck[-1] - stuck[0]) < 0.5
 
 
 def test_the_swing_constants_come_from_the_analysis_else_a_first_swing(tmp_path) -> None:

@@ -8,6 +8,10 @@ import sys
 
 from workbench.results.sweep import SweepRow
 
+#: the target of the tests' short sweeps: the optimum has no plan at their horizons (its nominal episodes could
+#: not set the target), so a fixed one, below every initial angle they use: the swing part then never decides
+FIXED_TARGET = ("--target-rad", "0.05")
+
 
 # ------------------------------------------------------------------------------ the score formula
 def row(ref: str, family: str, label: str, seed: int, success: bool) -> SweepRow:

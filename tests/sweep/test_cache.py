@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from tests.support.sweep_cli import TINY, run_sweep
-from tests.support.sweeps import cached_line
+from tests.support.sweeps import FIXED_TARGET, cached_line
 from workbench.cli.main import main
 from workbench.scenario import Scenario
 
@@ -87,7 +87,7 @@ def _keys(spec: str, exclude: tuple[Path, ...] = (), sc: Scenario | None = None)
     from workbench.sweep.run import prepare
 
     config = SweepConfig(references=(spec,), families=("delay",), levels={"delay": (0.0, 2.0)},
-                         base=sc or Scenario(duration_s=1.0), cache=False)
+                         base=sc or Scenario(duration_s=1.0), cache=False, target_rad=0.05)
     p = prepare(config, ResultCacheOff(), lambda text: None, exclude=exclude, lookup=False)
     return {e.key for e in p.episodes}
 
@@ -200,7 +200,8 @@ def test_a_change_to_a_helper_module_reruns_the_episodes(tmp_path, capsys) -> No
     (here / "helper.py").write_text("def gain():\n    return 0.1\n")
     (here / "data.txt").write_text("0.0")
     (tmp_path / "elsewhere" / "far.py").write_text("def far_gain():\n    return 0.0\n")
-    args = ["sweep", "--reference", f"{here / 'helped.py'}:Helped", "--family", "delay", "--levels", "delay=0,2",
+    args = ["sweep", *FIXED_TARGET,
+            "--reference", f"{here / 'helped.py'}:Helped", "--family", "delay", "--levels", "delay=0,2",
             "--duration", "0.05", "--workers", "1", "--out", str(here / "out")]
     assert main(args) == 0
     assert cached_line(capsys.readouterr().out) == (0, 2)

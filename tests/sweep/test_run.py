@@ -15,9 +15,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from tests.support.sweeps import cached_line, run_cli
+from tests.support.sweeps import FIXED_TARGET, cached_line, run_cli
 from workbench.cli.main import main
-from workbench.results.sweep import NOMINAL, SweepRow, judge, scores
+from workbench.results.sweep import NOMINAL, RULES, SweepRow, judge, scores
 from workbench.scenario import Scenario
 
 
@@ -81,7 +81,8 @@ def remote(cluster, tmp_path_factory):
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        rc = main(["sweep", *SMALL, "--scheduler", cluster.address, "--out", str(out), "--json", str(copy)])
+        rc = main(["sweep", *FIXED_TARGET,
+                   *SMALL, "--scheduler", cluster.address, "--out", str(out), "--json", str(copy)])
     return SimpleNamespace(rc=rc, out=out, stdout=buf.getvalue(), copy=copy,
                            data=json.loads((out / "sweep.json").read_text()) if rc == 0 else None)
 
@@ -103,29 +104,34 @@ def test_a_sweep_sent_to_a_dask_scheduler_runs_on_its_worker_and_writes_its_outp
     assert list(table[0])[:len(ROW_COLUMNS)] == list(ROW_COLUMNS) and len(table) == 14
     assert (remote.out / "sweep.pdf").read_bytes().startswith(b"%PDF")
     assert len(re.findall(rb"/Type\s*/Page[^s]", (remote.out / "sweep.pdf").read_bytes())) >= 3
-    # every verdict is the success rule applied to the episode's metrics and its nominal peak
+    # every verdict is the success rules applied to the episode's metrics, the shared target and its nominal peak
     nominal = {(e["reference"], e["level"]): e["metrics"]["peak_q2_rad"] for e in d["episodes"]
                if e["family"] == NOMINAL}
+    assert d["settings"]["target"]["rule"] == "fixed" and d["settings"]["target"]["target_rad"] == {"0.1": 0.05}
     for e in d["episodes"]:
-        assert e["nominal_peak_rad"] == nominal[(e["reference"], 0.1)]
-        assert (e["success"], e["why"]) == judge(e["metrics"], e["nominal_peak_rad"], 0.8)
+        assert e["nominal_peak_rad"] == nominal[(e["reference"], 0.1)] and e["target_rad"] == 0.05
+        assert (e["success"], e["why"]) == judge(e["metrics"], 0.05)
+        assert e["checks"]["relative"] == judge(e["metrics"], 0.8 * e["nominal_peak_rad"])[0]
         if e["family"] != NOMINAL and e["label"] == "0":  # the unperturbed level is the nominal episode itself
-            assert e["metrics"]["peak_q2_rad"] == nominal[(e["reference"], 0.1)] and e["success"]
+            assert e["metrics"]["peak_q2_rad"] == nominal[(e["reference"], 0.1)] and e["checks"]["relative_swing"]
     # physics: the energy law pumps the swing, holding the home pose does not
     assert nominal[("energy", 0.1)] > 2 * nominal[("hold", 0.1)]
     # the scores in the JSON are the formula applied to the CSV's verdicts
     rows = [SweepRow(family=r["family"], level=r["level"], label=r["level"], seed=int(r["seed"]),
-                     reference=r["reference"], metrics={}, nominal_peak_rad=None, success=r["success"] == "1", why="")
+                     reference=r["reference"], metrics={}, nominal_peak_rad=None, success=r["success"] == "1", why="",
+                     checks={rule: r[rule] == "1" for rule in RULES[1:]})
             for r in table]
     ratios, per_family, total = scores(rows)
-    assert (d["scores"], d["family_scores"], d["success"]) == (total, per_family, ratios)
+    assert (d["scores"], d["family_scores"]["combined"], d["success"]) == (total, per_family, ratios)
+    for rule in RULES:
+        assert d["rule_scores"][rule] == scores(rows, rule)[2]
     assert set(d["success"]["energy"]["sensor_noise"]) == {"0", "0.0005"}
 
 
 def test_a_second_run_computes_nothing_and_a_new_seed_or_level_only_those(cluster, remote, capsys) -> None:
     assert remote.rc == 0
     before = _ran_on(remote.out / "cache")
-    assert main(["sweep", *SMALL, "--scheduler", cluster.address, "--out", str(remote.out)]) == 0
+    assert main(["sweep", *FIXED_TARGET, *SMALL, "--scheduler", cluster.address, "--out", str(remote.out)]) == 0
     assert cached_line(capsys.readouterr().out) == (10, 0)
     assert _ran_on(remote.out / "cache") == before
     again = json.loads((remote.out / "sweep.json").read_text())
@@ -134,7 +140,7 @@ def test_a_second_run_computes_nothing_and_a_new_seed_or_level_only_those(cluste
     # per reference 2 noise levels x seed 2, and payload 0.1 -> 6 episodes
     more = [a if a != "payload_mass=0,0.05" else "payload_mass=0,0.05,0.1" for a in SMALL]
     more[more.index("--seeds") + 1] = "3"
-    assert main(["sweep", *more, "--workers", "1", "--out", str(remote.out)]) == 0
+    assert main(["sweep", *FIXED_TARGET, *more, "--workers", "1", "--out", str(remote.out)]) == 0
     assert cached_line(capsys.readouterr().out) == (10, 6)
     after = _ran_on(remote.out / "cache")
     new = set(after) - set(before)
@@ -143,14 +149,15 @@ def test_a_second_run_computes_nothing_and_a_new_seed_or_level_only_those(cluste
     d = json.loads((remote.out / "sweep.json").read_text())
     assert len(d["episodes"]) == 2 * (1 + 3 + 2 * 3) and d["computed"] == 6
     # a changed success fraction recomputes nothing: the verdicts are made from the cached metrics
-    assert main(["sweep", *more, "--success-fraction", "0.5", "--out", str(remote.out)]) == 0
+    assert main(["sweep", *FIXED_TARGET, *more, "--success-fraction", "0.5", "--out", str(remote.out)]) == 0
     assert cached_line(capsys.readouterr().out) == (16, 0)
 
 
 def test_ctrl_c_keeps_every_finished_episode_and_exits_130(cluster, tmp_path, capsys) -> None:
     out = tmp_path / "out"
     # 12 s episodes: the other nine take seconds after the first is cached, even on a loaded machine
-    args = ["sweep", "--reference", "energy", "--family", "delay", "--levels", "delay=0,1,2,3,4,5,6,7,8,9",
+    args = ["sweep", *FIXED_TARGET,
+            "--reference", "energy", "--family", "delay", "--levels", "delay=0,1,2,3,4,5,6,7,8,9",
             "--duration", "12", "--scheduler", cluster.address, "--out", str(out)]
     p = subprocess.Popen([sys.executable, "-m", "workbench", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
@@ -208,6 +215,14 @@ def test_a_comparison_finds_the_sweeps_scores_where_they_apply(remote, tmp_path,
     assert tables_of(SimpleNamespace()) is TABLES
     first = tables_of(SimpleNamespace(robustness=found))[0][1]
     assert len(first) == len(TABLES[0][1]) + 1 and first[-1].value(m[0]) == found["energy"]
+    # with the sweep's rules read too: the swing score beside the combined one
+    from workbench.compare.outputs import sweep_for_controller
+
+    sweep = sweep_for_controller(remote.out / "sweep.json", "nominal")
+    assert sweep is not None and sweep.scores == found and sweep.target["rule"] == "fixed"
+    first = tables_of(SimpleNamespace(robustness=found, sweep=sweep))[0][1]
+    assert len(first) == len(TABLES[0][1]) + 2
+    assert first[-2].value(m[0]) == sweep.rules["swing"]["energy"] and first[-1].value(m[0]) == found["energy"]
 
 
 # ------------------------------------------------------------------------------ a sweep beside broken references
@@ -218,7 +233,8 @@ def broken(broken_refs, tmp_path_factory):
     refs = ["energy", "dies.py:Dies", "segv.py:ResetDies", "blocks.py:Blocks", "raises.py:Raises", "nan.py:Nan"]
     args = [a for r in refs for a in ("--reference", r if r == "energy" else str(broken_refs / r))]
     t0 = time.monotonic()
-    r = run_cli("sweep", *args, "--family", "payload_mass", "--levels", "payload_mass=0,0.005", "--duration", "2",
+    r = run_cli("sweep", *FIXED_TARGET,
+                *args, "--family", "payload_mass", "--levels", "payload_mass=0,0.005", "--duration", "2",
                 "--episode-timeout", "3", "--workers", "2", "--out", str(out), timeout=600)
     wall = time.monotonic() - t0
     data = json.loads((out / "sweep.json").read_text()) if (out / "sweep.json").exists() else None
@@ -271,7 +287,7 @@ def test_a_reset_that_kills_its_process_is_told_and_its_episodes_are_not_cached(
 
 # ------------------------------------------------------------------------------ quiet shutdown, folder locks
 def test_a_clean_sweep_shuts_down_quietly(tmp_path) -> None:
-    r = run_cli("sweep", "--reference", "hold", "--reference", "energy", "--family", "delay", "--levels",
+    r = run_cli("sweep", *FIXED_TARGET, "--reference", "hold", "--reference", "energy", "--family", "delay", "--levels",
                 "delay=0,2,5", "--duration", "0.5", "--workers", "2", "--out", str(tmp_path / "out"))
     assert r.returncode == 0, r.stderr
     for word in ("Traceback", "CommClosedError", "heartbeat", "Error"):
@@ -280,7 +296,7 @@ def test_a_clean_sweep_shuts_down_quietly(tmp_path) -> None:
 
 def test_the_controller_is_a_dimension_of_the_sweep_with_its_own_keys_and_rows(tmp_path) -> None:
     out = tmp_path / "sw"
-    r = run_cli("sweep", "--reference", "energy", "--controller", "nominal", "--controller", "observer",
+    r = run_cli("sweep", *FIXED_TARGET, "--reference", "energy", "--controller", "nominal", "--controller", "observer",
                 "--family", "payload_mass", "--levels", "payload_mass=0.05", "--duration", "3", "--out", str(out),
                 timeout=300)
     assert r.returncode == 0, r.stderr
@@ -294,6 +310,29 @@ def test_the_controller_is_a_dimension_of_the_sweep_with_its_own_keys_and_rows(t
     # the observer compensates the payload the model does not know: task 1 is held better
     ori = [row["metrics"]["task1"]["orientation_max_mrad"] for row in (nominal, observed)]
     assert ori[1] < ori[0] / 2
-    r = run_cli("sweep", "--reference", "energy", "--controller", "nominal", "--controller", "nominal", "--out",
+    r = run_cli("sweep", *FIXED_TARGET,
+                "--reference", "energy", "--controller", "nominal", "--controller", "nominal", "--out",
                 str(tmp_path / "twice"))
     assert r.returncode == 2 and "given twice" in r.stderr
+
+
+# ------------------------------------------------------------------------------ the shared target
+def test_the_optimum_not_swept_still_sets_the_target_and_is_not_scored(tmp_path) -> None:
+    """energy alone: the optimum's nominal episode runs for the target (0.8 x its peak), warned about, and
+    appears in neither the references, the rows nor the scores; energy's verdicts are against that target."""
+    out = tmp_path / "out"
+    r = run_cli("sweep", "--reference", "energy", "--family", "payload_mass", "--levels", "payload_mass=0.2",
+                "--workers", "2", "--out", str(out), timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "trajopt is not swept" in r.stderr
+    d = json.loads((out / "sweep.json").read_text())
+    t = d["settings"]["target"]
+    assert t["rule"] == "optimum" and t["reference"] == "trajopt" and t["added"] and t["fraction"] == 0.8
+    assert t["target_rad"]["0.1"] == pytest.approx(0.8 * t["optimum_peak_rad"]["0.1"])
+    assert 0.5 < t["optimum_peak_rad"]["0.1"] < 1.5  # the optimum swings up (the paper: about 1 rad in 15 s)
+    assert d["references"] == ["energy"] and {e["reference"] for e in d["episodes"]} == {"energy"}
+    assert set(d["scores"]) == {"energy"}
+    for e in d["episodes"]:
+        assert e["target_rad"] == t["target_rad"]["0.1"]
+        assert e["checks"]["swing"] == (e["metrics"]["status"] == "ok"
+                                        and e["metrics"]["peak_q2_rad"] >= e["target_rad"])

@@ -18,16 +18,25 @@ if TYPE_CHECKING:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from workbench.results.sweep import DEFAULT_SUCCESS_FRACTION
-    from workbench.sweep.config import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_OUT, DEFAULT_REFERENCES, DEFAULT_SEEDS
+    from workbench.sweep.config import (
+        DEFAULT_CONNECT_TIMEOUT_S,
+        DEFAULT_OUT,
+        DEFAULT_REFERENCES,
+        DEFAULT_SEEDS,
+        MAX_TARGET_RAD,
+    )
     from workbench.sweep.families import FAMILIES
 
     p = sub.add_parser(
         "sweep", help="robustness sweeps: perturbation families x levels x seeds x references (Dask)",
         description="Run every reference under perturbations of the simulated plant (the controller and the "
         "references keep the nominal model), family by family and level by level, on a local Dask cluster or "
-        "an existing one (--scheduler). An episode succeeds when it finishes ok, reaches --success-fraction of "
-        "the same reference's nominal peak |q2| and keeps task 1 within its goals; the robustness score is the "
-        "mean over families of the mean success over levels (RealAIGym style). Writes sweep.json, sweep.csv and "
+        "an existing one (--scheduler). Every episode is judged against one target shared by all references: "
+        "--success-fraction of the optimum's nominal peak |q2| from the same initial angle, or --target-rad. An "
+        "episode succeeds when it finishes ok, reaches the target and keeps task 1 within its goals; each part "
+        "is also scored alone (swing, task 1, survival), and the earlier rule (against each reference's own "
+        "nominal peak) is kept as a named column. A score is the mean over families of the mean success over "
+        "levels (RealAIGym style). Writes sweep.json, sweep.csv and "
         "sweep.pdf under --out; every finished episode is cached, so an interrupted sweep resumes. "
         f"Families: {', '.join(FAMILIES)} (--list for units and default levels).")
     p.add_argument("--list", action="store_true", help="list the families, their units and default levels, and exit")
@@ -52,8 +61,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=path_arg("scenario file (FILE.toml)"), metavar="FILE.toml",
                    help="base scenario file (TOML, no perturbation keys); options override its values")
     p.add_argument("--success-fraction", type=finite_float(1e-6, 1.0, ""), default=DEFAULT_SUCCESS_FRACTION,
-                   metavar="F", help="fraction of the nominal peak |q2| an episode must reach to succeed "
-                   f"(default {DEFAULT_SUCCESS_FRACTION:g})")
+                   metavar="F", help="the target: this fraction of the optimum's nominal peak |q2| from the same "
+                   f"initial angle, shared by every reference (default {DEFAULT_SUCCESS_FRACTION:g}; also the "
+                   "fraction of the earlier relative rule)")
+    p.add_argument("--target-rad", type=finite_float(1e-6, MAX_TARGET_RAD, "rad"), metavar="RAD",
+                   help="a fixed target amplitude instead (e.g. the paper's 1 rad), shared by every reference")
     p.add_argument("--out", type=path_arg("folder path"), default=DEFAULT_OUT, metavar="DIR",
                    help="output folder (default reports/sweep/; its cache/ holds every finished episode)")
     p.add_argument("--json", type=path_arg("file path"), metavar="FILE", help="also write sweep.json here")
@@ -111,7 +123,8 @@ def _run(args: argparse.Namespace, host: WorkerProcess) -> int:
     config = SweepConfig(references=tuple(args.reference) if args.reference else None, controllers=controllers,
                          families=families,
                          levels=levels, seeds=parse_seeds(args.seeds) if args.seeds is not None else DEFAULT_SEEDS,
-                         base=base, success_fraction=args.success_fraction, scheduler=args.scheduler,
+                         base=base, success_fraction=args.success_fraction, target_rad=args.target_rad,
+                         scheduler=args.scheduler,
                          workers=args.workers or default_workers(), cache=not args.no_cache,
                          connect_timeout_s=args.connect_timeout, episode_timeout_s=args.episode_timeout)
     cache_dir = Path(args.cache_dir) if args.cache_dir else default_cache_dir(out)
@@ -146,15 +159,22 @@ def _run(args: argparse.Namespace, host: WorkerProcess) -> int:
 
 
 def _summary(result: SweepResult) -> None:
-    """The scores on the terminal: one line per reference, best first."""
+    """The scores on the terminal: one line per reference, best first (by the combined rule)."""
     from workbench.report import fmt
+    from workbench.results.sweep import RULES
 
-    _, per_family, total = result.scores()
-    swing = result.swing_scores()
-    fams = [f.name for f in result.families]
-    print(f"{'reference':<14} {'score':>6} {'swing':>6}  " + " ".join(f"{f[:12]:>12}" for f in fams))
+    by_rule = result.rule_scores()
+    total = by_rule["combined"]
+    head = {"combined": "score", "swing": "swing", "task1": "task1", "survival": "alive", "relative": "rel",
+            "relative_swing": "relsw"}
+    width = max([len("reference"), *map(len, result.references)]) + 1
+    print(f"{'reference':<{width}} " + " ".join(f"{head[r]:>6}" for r in RULES))
     for ref in sorted(result.references, key=lambda r: -total.get(r, -1.0)):
-        print(f"{ref:<14} {fmt(total.get(ref)):>6} {fmt(swing.get(ref)):>6}  "
-              + " ".join(f"{fmt(per_family.get(ref, {}).get(f)):>12}" for f in fams))
-    print("(score: the swing reached the fraction of its nominal peak, task 1 kept its goals and nothing diverged; "
-          "swing: the same without task 1)")
+        print(f"{ref:<{width}} " + " ".join(f"{fmt(by_rule[r].get(ref)):>6}" for r in RULES))
+    t = result.target()
+    where = (f"{t.get('fraction'):g} x {t.get('reference')}'s nominal peak" if t.get("rule") == "optimum"
+             else "a fixed amplitude")
+    bars = ", ".join(f"{q}: {fmt(v)}" for q, v in (t.get("target_rad") or {}).items())
+    print(f"(target |q2| [rad] from each q2_0, {where}: {bars}; score: survived, reached the target and kept "
+          "task 1; swing, task1, alive: each part alone; rel, relsw: the earlier rule, against each reference's "
+          "own nominal peak)")

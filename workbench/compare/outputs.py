@@ -22,13 +22,14 @@ import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from workbench.analysis.metrics import EpisodeMetrics
 from workbench.errors import UsageError
 from workbench.io import atomic_path, check_output_dir, check_output_file, csv_table, model_digest, sanitise
-from workbench.results.sweep import COMPATIBLE_KEYS, SWEEP_FORMAT
+from workbench.results.sweep import COMPATIBLE_KEYS, SWEEP_FORMAT, RobustnessScores, check_format, load_scores
 from workbench.scenario import Scenario
 
 OUTPUT_FILES = ("report.pdf", "metrics.json", "metrics.csv")
@@ -154,9 +155,13 @@ def read_sweep_scores(path: str | Path, base: Scenario) -> dict[str, float]:
         raise SweepUnusable(f"cannot be read: {os_reason(exc)}") from None
     except ValueError:  # not JSON, not text
         raise SweepUnusable("is not JSON: expected the sweep.json that `workbench sweep` writes") from None
-    if not isinstance(data, dict) or data.get("format") != SWEEP_FORMAT:
+    if not isinstance(data, dict):
         raise SweepUnusable(f"is not a sweep result (no format {SWEEP_FORMAT!r}): expected the sweep.json that "
                             "`workbench sweep` writes")
+    try:
+        check_format(data.get("format"))
+    except ValueError as exc:
+        raise SweepUnusable(str(exc)) from None
     settings = data.get("settings")
     theirs = settings.get("base_scenario") if isinstance(settings, dict) else None
     scores = data.get("scores")
@@ -233,6 +238,19 @@ def for_controller(robustness: Mapping[str, float] | None, controller: str) -> d
         return {k: v for k, v in robustness.items() if "@" not in k}
     tail = f"@{controller}"
     return {k[:-len(tail)]: v for k, v in robustness.items() if k.endswith(tail)}
+
+
+def sweep_for_controller(path: str | Path, controller: str) -> RobustnessScores | None:
+    """The sweep's scores per rule and family (:func:`~workbench.results.sweep.load_scores`) of the references
+    under ``controller``, by reference name (:func:`for_controller`); ``None`` where it cannot be read (a sweep
+    :func:`load_robustness` accepted: its scores still stand)."""
+    try:
+        s = load_scores(path)
+    except (OSError, ValueError):
+        return None
+    rules = {rule: for_controller(sc, controller) or {} for rule, sc in s.rules.items()}
+    families = {rule: for_controller(sc, controller) or {} for rule, sc in s.families.items()}  # type: ignore[arg-type]
+    return replace(s, scores=for_controller(s.scores, controller) or {}, rules=rules, families=families)
 
 
 def with_robustness(records: list[dict[str, Any]], robustness: Mapping[str, float] | None) -> list[dict[str, Any]]:

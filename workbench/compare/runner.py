@@ -34,6 +34,7 @@ from workbench.compare.outputs import (
     same_file,
     sanitise,
     staging_folder,
+    sweep_for_controller,
     with_robustness,
 )
 from workbench.compare.references import resolve_references
@@ -156,6 +157,8 @@ def compare(config: CompareConfig, out: str | Path = "reports", json_path: str |
             with staging_folder(out) as staging:
                 result = run(config, staging)
                 result.robustness = robustness
+                if robustness is not None and sweep_file is not None:
+                    result.sweep = sweep_for_controller(sweep_file, config.base.controller)
                 if not result.any_result:  # nothing to show: the previous outputs stay as they were
                     result.written = False
                     return result

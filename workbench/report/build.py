@@ -22,6 +22,7 @@ from workbench.report.headline import bars_page
 from workbench.report.overlays import overlay_page
 from workbench.report.parallel import write_parallel
 from workbench.report.phase import PHASE_TITLE, phase_page_count, phase_pages
+from workbench.report.robustness import FAMILY_TITLE, family_page
 from workbench.report.tables import table_page_count, table_pages
 from workbench.report.title import title_page
 from workbench.report.training import page_title, training_page
@@ -52,6 +53,8 @@ def page_families(result: CompareResult) -> list[PageFamily]:
     fams = [PageFamily(("Swing-up comparison",), lambda: [title_page(result)], 0.1),
             PageFamily(("Comparison table",) * table_page_count(result), lambda: table_pages(result), 0.4),
             PageFamily(("Headline: amplitude, task-1 error, thrust",), lambda: [bars_page(result)], 0.2)]
+    if result.sweep is not None and result.sweep.families:
+        fams.insert(2, PageFamily((FAMILY_TITLE,), lambda: [sweep_family_page(result)], 0.1))
     fams += [PageFamily((f"Overlays, q2(0) = {fmt_q2(q)} rad",), partial(lambda q: [overlay_page(result, q)], q),
                         0.5 * per_ref) for q in result.config.q2_0]
     fams += [PageFamily((title,) * ref_pages, partial(figure_set, result, (title,)), 0.5 * per_ref)
@@ -65,6 +68,14 @@ def page_families(result: CompareResult) -> list[PageFamily]:
                            lambda: filmstrip_pages(result), 0.5 * per_ref))
     fams.append(PageFamily(("Linearised analysis",), lambda: [analysis_page(result)], 0.1))
     return fams
+
+
+def sweep_family_page(result: CompareResult) -> Figure:
+    """The per-family scores of the sweep the comparison read, for its references (``FAMILY_TITLE``)."""
+    sweep = result.sweep
+    assert sweep is not None
+    refs = [r.name for r in result.references]
+    return family_page(refs, sweep.families, sweep.target, sweep.path)
 
 
 def page_plan(result: CompareResult) -> list[str]:

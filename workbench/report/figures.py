@@ -38,6 +38,7 @@ def column_pages(result: CompareResult, title: str, subtitle: str, rows: list[st
 
     Each panel is titled with its row (left) and carries its legend above it (right); the
     reference's name heads its column; a reference without any trace gets one panel saying why.
+    ``sharey``: a row's panels share the first one's y axis (else each panel is scaled to its own data).
     """
     pages = []
     refs = result.references
@@ -63,7 +64,7 @@ def column_pages(result: CompareResult, title: str, subtitle: str, rows: list[st
                 draw(ax, row, r, by[r.name])
                 panel_title(ax, row, fontsize=8, pad=3)
                 tidy(ax)
-                if axes[i]:
+                if axes[i] and sharey:
                     ax.tick_params(labelleft=False)
                 if i == len(rows) - 1:
                     ax.set_xlabel("t [s]", fontsize=8)
@@ -148,9 +149,10 @@ def figure_set(result: CompareResult, titles: Sequence[str] | None = None) -> li
                               f"The first-priority task the swing must not disturb, q2(0) = {q0} rad: end-effector y "
                               "error, end-effector Euler angles about x, y, z (phi, theta, psi) of its deviation "
                               "R R_ref^T from the held home orientation (the absolute angles sit at the gimbal lock "
-                              "theta = -pi/2), and platform yaw q1.",
+                              "theta = -pi/2), and platform yaw q1. Each panel has its own y scale: the errors of "
+                              "the references differ by orders of magnitude (the comparison table has their peaks).",
                               ["y_e [mm]", "phi [mrad]", "theta [mrad]", "psi [mrad]", "q1 [mrad]"],
-                              task1)
+                              task1, sharey=False)
 
     def arm(ax: Any, row: str, r: Any, eps: list[EpisodeOutcome]) -> None:
         e = first(eps)

@@ -5,8 +5,11 @@ A reference pumps by the timing of its elbows' reversals relative to the swing, 
 ends with a final shot (docs/energy_law.md, sections 3 and 4): on a time axis two episodes drift
 apart as their swings grow at different rates; on the swing's own phase a reversal at the same
 abscissa is at the same point of the swing.  The phase is read from the trace alone,
-``psi = atan2(-q2dot / omega, q2 - q2_eq)``, with ``q2_eq`` and ``omega`` from the linearised
-analysis when the comparison ran it, else from the first swing of a trace.
+``psi = atan2(-q2dot / omega, q2 - q2_c)``, with ``omega`` from the linearised analysis when the
+comparison ran it, else from the first swing of a trace, and ``q2_c`` the centre the episode
+swings about (:func:`swing_centre`): a reference that holds its elbows away from the home pose
+shifts the platform's centre of mass and with it the swing's centre, and about the home pose's
+``q2_eq`` such a swing would have no phase.
 """
 
 from __future__ import annotations
@@ -67,6 +70,24 @@ def swing_phase(q2: np.ndarray, q2dot: np.ndarray, q2_eq: float, omega: float,
     return psi
 
 
+def swing_centre(t: np.ndarray, q2: np.ndarray, omega: float) -> np.ndarray:
+    """The centre ``q2_c(t)`` the swing is about: the time average of q2 over one linearised period
+    ``T = 2 pi / omega`` centred on ``t`` (trapezoidal, for a trace's uneven samples), held at the first
+    (last) whole period's average within half a period of the start (the end).
+
+    The mean of a swing over a whole period is its centre, whatever its amplitude; a swing that
+    grows is averaged over a period in which it grew a little (a small bias).
+    """
+    t = np.asarray(t, dtype=float)
+    q2 = np.asarray(q2, dtype=float)
+    period = 2 * math.pi / omega if omega > 0 else math.inf
+    if q2.size < 2 or not t[-1] - t[0] > period:
+        return np.full(q2.shape, float(np.mean(q2)) if q2.size else math.nan)
+    area = np.concatenate(([0.0], np.cumsum(0.5 * (q2[1:] + q2[:-1]) * np.diff(t))))  # the integral of q2 to t
+    mid = np.clip(t, t[0] + period / 2, t[-1] - period / 2)
+    return (np.interp(mid + period / 2, t, area) - np.interp(mid - period / 2, t, area)) / period
+
+
 def reached_horizon(t: np.ndarray, duration_s: float) -> bool:
     """Whether a trace ran to its scenario's horizon (the last step starts within one step of it)."""
     return len(t) > 1 and t[-1] >= duration_s - 1.5 * (t[1] - t[0])
@@ -121,7 +142,9 @@ def _trace(e: EpisodeOutcome | None) -> Any:
 def _subtitle(opt: ReferenceInfo | None, constants: tuple[float, float, str] | None) -> str:
     text = ("What each reference commanded after the workbench's shaping (q5_ref solid, q7_ref dashed)"
             + (f" beside the optimum's ({opt.name}: wide pale lines)" if opt is not None else "")
-            + ", against the phase of each episode's own swing, psi = atan2(-q2dot/omega, q2 - q2_eq): the axis "
+            + ", against the phase of each episode's own swing, psi = atan2(-q2dot/omega, q2 - q2_c), q2_c the "
+            "centre it swings about (q2 averaged over one period: an elbow posture held away from home shifts it): "
+            "the axis "
             "counts swings, integers are the positive extremes of q2 (grey, right axis), halves the negative ones, "
             "so a reversal at the same abscissa is at the same point of the swing. Shaded: the last half swing "
             "before the horizon T (dotted), where "
@@ -130,7 +153,7 @@ def _subtitle(opt: ReferenceInfo | None, constants: tuple[float, float, str] | N
             + (" (the final shot)." if opt is not None else "."))
     if constants is not None:
         eq, omega, where = constants
-        text += f" q2_eq = {fmt(eq)} rad, omega = {fmt(omega)} rad/s ({where})."
+        text += f" omega = {fmt(omega)} rad/s ({where}; q2_eq at the home pose {fmt(eq)} rad)."
     return text
 
 
@@ -213,7 +236,7 @@ def _panel(ax: Any, e: EpisodeOutcome | None, o: EpisodeOutcome | None,
         t = _trace(ep)
         if t is None or ep is None:
             continue
-        psi = swing_phase(t.q[:, Q2], t.qdot[:, Q2], eq, omega) / (2 * math.pi)
+        psi = swing_phase(t.q[:, Q2], t.qdot[:, Q2], swing_centre(t.t, t.q[:, Q2], omega), omega) / (2 * math.pi)
         if not np.any(np.isfinite(psi)):
             continue
         c = colours[ep.reference.name]

@@ -155,18 +155,41 @@ def draw_table(ax: Any, title: str, header: list[str], rows: list[list[str]], st
     ax.plot([0, 1], [y, y], color="0.3", lw=0.8)
 
 
-def robustness_column(scores: dict[str, float]) -> Column:
-    """The robustness score of each row's reference, from a sweep (``workbench sweep``; bold: the best)."""
-    return Column("robustness\nscore (sweep)", lambda m: scores.get(m.reference), best="max")
+def robustness_columns(result: CompareResult) -> list[Column]:
+    """The sweep's scores of each row's reference (``workbench sweep``; bold: the best): its swing score (the
+    shared target reached) and its robustness score (the combined rule: survived, reached the target, kept
+    task 1)."""
+    scores = result.robustness or {}
+    cols = [Column("robustness\n(sweep, all)", lambda m: scores.get(m.reference), best="max")]
+    sweep = getattr(result, "sweep", None)
+    swing = sweep.rules.get("swing") if sweep is not None else None
+    if swing:
+        cols.insert(0, Column("swing score\n(sweep)", lambda m: swing.get(m.reference), best="max"))
+    return cols
+
+
+def sweep_note(result: CompareResult) -> str:
+    """Which rule made the sweep's columns (the shared target, in words)."""
+    if not getattr(result, "robustness", None):
+        return ""
+    sweep = getattr(result, "sweep", None)
+    t = sweep.target if sweep is not None else {}
+    if t.get("rule") == "optimum":
+        bar = f"{t.get('fraction'):g} x {t.get('reference')}'s nominal peak |q2| from the same q2(0)"
+    elif t.get("rule") == "fixed":
+        bar = "a fixed |q2| of " + ", ".join(sorted({fmt(v) for v in (t.get("target_rad") or {}).values()})) + " rad"
+    else:
+        bar = "the shared target"
+    return (f"sweep columns: one target for all ({bar}); swing: share of perturbed episodes that reached it; "
+            "all: also kept task 1, no divergence")
 
 
 def tables_of(result: CompareResult) -> list[tuple[str, list[Column]]]:
-    """:data:`TABLES`, the first with a robustness column where the comparison found a sweep's scores."""
-    scores = getattr(result, "robustness", None)
-    if not scores:
+    """:data:`TABLES`, the first with the sweep's columns where the comparison found a sweep's scores."""
+    if not getattr(result, "robustness", None):
         return TABLES
     (title, columns), *rest = TABLES
-    return [(title, [*columns, robustness_column(scores)]), *rest]
+    return [(title, [*columns, *robustness_columns(result)]), *rest]
 
 
 def table_page_count(result: CompareResult) -> int:
@@ -193,7 +216,7 @@ def table_pages(result: CompareResult) -> list[Figure]:
     subtitle = (f"One row per reference and initial angle, each under the {controller} controller; the numbers are "
                 "those of metrics.json. Bold: best of that initial angle (largest swing, smallest error or thrust). "
                 "Red: a Kinova torque or speed limit exceeded.")
-    notes_of = {THRUST_TABLE: thrust_basis(result, short=True)}
+    notes_of = {THRUST_TABLE: thrust_basis(result, short=True), TABLES[0][0]: sweep_note(result)}
     pages: list[Figure] = []
     n = len(result.episodes)
     if n <= MAX_TABLE_ROWS:

@@ -64,12 +64,16 @@ def title_page(result: CompareResult) -> Figure:
         f"wall time      {result.wall_s:.1f} s (episodes, analysis, frames)",
         "",
     ]
-    for r in result.references:
+    for r in result.references:  # name and class; its description and rate indented below, as one entry
         ran.append(f"{r.name:<14} {r.target or r.spec}")
-        if r.label:
-            ran += textwrap.wrap(r.label, 62, initial_indent=" " * 15, subsequent_indent=" " * 15)
-        rate = f"rate {fmt(r.rate_hz)} Hz" if r.rate_hz else "called at the rate it sets when constructed"
-        ran.append(f"{'':<14} {rate}" + (f"; NOT LOADED: {r.error}" if r.error else ""))
+        about = " ".join(part for part in (r.label, f"(rate {fmt(r.rate_hz)} Hz)" if r.rate_hz else "",
+                                           f"NOT LOADED: {r.error}" if r.error else "") if part)
+        if about:
+            ran += textwrap.wrap(about, 62, initial_indent=" " * 17, subsequent_indent=" " * 17,
+                                 break_on_hyphens=False)
+    if any(not r.rate_hz for r in result.references):
+        ran += textwrap.wrap("(a reference without a stated rate is called at the rate it sets when constructed)",
+                             77)
     setup = ["PLANT, CONTROLLER, LIMITS", *_setup_lines(result.settings, base)]
     setup += textwrap.wrap(f"thrust         {thrust_basis(result)}", 80, subsequent_indent=" " * 15)
     setup += [

@@ -18,22 +18,38 @@ if TYPE_CHECKING:
     from workbench.results.compare import ReferenceInfo, TrainingCurve
 
 METADATA_LINES = 18
+#: characters of a line of the side text (it ends inside the page)
+SIDE_WIDTH = 44
 
 
 def page_title(ref: ReferenceInfo) -> str:
     return f"{ref.name}: mean episodic reward during training"
 
 
+#: the metadata entries the page shows, in order, with their labels (the rest is in the file itself)
+METADATA_SHOWN = (("algorithm", "algorithm"), ("reward_description", "reward"), ("steps", "agent steps"),
+                  ("gradient_steps", "gradient steps"), ("finished", "finished"), ("project_version", "workbench"),
+                  ("command", "command"))
+
+
 def metadata_lines(curve: TrainingCurve) -> list[str]:
-    """The metadata's scalar entries (and short lists and tables), ``key: value`` each."""
+    """What the metadata says of the run, ``label: value`` each: the entries of :data:`METADATA_SHOWN`, the
+    sessions it took, the commit (with a word where the tree had uncommitted changes)."""
     if curve.metadata_error:
         return [curve.metadata_error]
+    meta = curve.metadata or {}
     lines = []
-    for k, v in (curve.metadata or {}).items():
-        if k in ("sample_efficiency", "throughput"):
-            continue  # drawn as a table of their own (efficiency_lines)
-        if isinstance(v, (str, int, float, bool)) or (isinstance(v, (dict, list)) and len(str(v)) < 110):
-            lines.append(f"{k}: {v}")
+    for key, label in METADATA_SHOWN:
+        v = meta.get(key)
+        if isinstance(v, (str, int, float)) and not isinstance(v, bool) and str(v):
+            lines.append(f"{label}: {v}")
+    sessions = meta.get("sessions")
+    if isinstance(sessions, list) and sessions:
+        lines.append(f"sessions: {len(sessions)}" + (" (resumed)" if len(sessions) > 1 else ""))
+    commit = meta.get("git_commit")
+    if isinstance(commit, str) and commit:
+        dirty = meta.get("git_dirty") is True
+        lines.append(f"commit: {commit[:10]}" + (" with uncommitted changes" if dirty else ""))
     return lines[:METADATA_LINES]
 
 
@@ -48,8 +64,8 @@ def efficiency_lines(curve: TrainingCurve) -> list[str]:
     lines: list[str] = []
     eff = meta.get("sample_efficiency")
     if isinstance(eff, dict) and isinstance(eff.get("first_reached"), list):
-        lines.append(f"first eval >= {eff.get('threshold_rad', 0.32):g} rad (paper: ~{eff.get('paper_episodes', 1300)} "
-                     "episodes in training)")
+        lines.append(f"first evaluation >= {eff.get('threshold_rad', 0.32):g} rad")
+        lines.append(f"  (the paper: ~{eff.get('paper_episodes', 1300)} episodes of training)")
         lines.append("  q2_0    episodes  wall [min]")
         for row in eff["first_reached"]:
             if not isinstance(row, dict):
@@ -103,8 +119,8 @@ def training_page(ref: ReferenceInfo) -> Figure:
         info += [*eff, ""]
     meta = metadata_lines(curve)
     if meta:
-        info.append("metadata")
-        for line in meta:
-            info += textwrap.wrap(line, 44, subsequent_indent="  ")
-    fig.text(0.72, 0.84, "\n".join(info), family=MONO, fontsize=7.5, va="top", linespacing=1.4)
+        info += ["the run (metadata.json)", *meta]
+    lines = [w for line in info for w in (textwrap.wrap(line, SIDE_WIDTH, subsequent_indent="  ",
+                                                         break_on_hyphens=False) or [""])]
+    fig.text(0.71, 0.84, "\n".join(lines), family=MONO, fontsize=7.5, va="top", linespacing=1.4)
     return fig

@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from workbench.analysis.metrics import EpisodeMetrics
+    from workbench.results.sweep import RobustnessScores
     from workbench.sim.trace import Trace
 
 DEFAULT_REFERENCES = ("sac", "sac-paper", "sac-dr", "energy", "trajopt", "trajopt-lqr")
@@ -214,6 +215,8 @@ class CompareResult:
     report_s: float = 0.0
     #: each reference's robustness score from a sweep that applies to this comparison (``None``: no sweep)
     robustness: dict[str, float] | None = None
+    #: that sweep's scores per rule and family and its target, for the references of this comparison's controller
+    sweep: RobustnessScores | None = None
     #: whether the outputs were installed: not where every episode failed (:attr:`any_result`), the previous kept
     written: bool = True
 

@@ -19,6 +19,8 @@ from workbench.timeouts import default_episode_timeout
 
 #: the shipped references a sweep runs by default (those the registry cannot construct are skipped with a warning)
 DEFAULT_REFERENCES = ("sac", "energy", "trajopt", "trajopt-lqr", "sac-paper", "sac-dr")
+#: the optimum whose nominal peaks set the shared target where the sweep does not run one (``is_optimum``)
+DEFAULT_OPTIMUM = "trajopt"
 #: seeds of the random families by default (a deterministic family runs the first one only)
 DEFAULT_SEEDS = (0, 1, 2)
 #: where ``workbench sweep`` writes by default; ``workbench compare --out reports`` finds ``sweep/sweep.json`` there
@@ -36,6 +38,8 @@ def default_workers() -> int:
     return usable_cpus()
 
 
+#: the largest fixed target amplitude [rad] (a swing past the horizontal is out of the model's range)
+MAX_TARGET_RAD = 1.5
 #: the most seeds a sweep takes (a count, or the length of a list)
 MAX_SEEDS = 1000
 _SEEDS_ALLOWED = (f"a count N from 1 to {MAX_SEEDS} (the seeds 0..N-1) or a comma-separated list of distinct "
@@ -96,6 +100,8 @@ class SweepConfig:
     seeds: tuple[int, ...] = DEFAULT_SEEDS
     base: Scenario = field(default_factory=Scenario)
     success_fraction: float = DEFAULT_SUCCESS_FRACTION
+    #: a fixed target amplitude [rad] instead of ``success_fraction`` x the optimum's nominal peak
+    target_rad: float | None = None
     scheduler: str | None = None
     workers: int = field(default_factory=default_workers)
     cache: bool = True
@@ -120,6 +126,8 @@ class SweepConfig:
                 raise UsageError(f"--levels {name}: that family is not swept (--family {' '.join(self.families)})")
         if not 0.0 < self.success_fraction <= 1.0:
             raise UsageError(f"--success-fraction {self.success_fraction!r}: allowed range is (0, 1]")
+        if self.target_rad is not None and not 0.0 < self.target_rad <= MAX_TARGET_RAD:
+            raise UsageError(f"--target-rad {self.target_rad!r}: allowed range is (0, {MAX_TARGET_RAD:g}] rad")
         if not 1 <= self.workers <= 256:
             raise UsageError(f"--workers {self.workers!r}: allowed range is 1 to 256 processes")
         if not self.seeds:

@@ -1,11 +1,12 @@
 """A sweep's outputs: ``sweep.json``, ``sweep.csv`` and ``sweep.pdf`` under ``--out``, each written atomically.
 
 * ``sweep.json``: :meth:`~workbench.results.sweep.SweepResult.to_json` (settings, families and
-  their levels, references, the robustness score per reference, the family scores, the
+  their levels, references, the robustness score per reference and rule, the family scores, the
   success ratio per family x level x reference, every episode with its metrics and verdict,
   provenance); NaN written as ``null``.  ``workbench compare`` reads its ``scores``.
-* ``sweep.csv``: one row per episode: family, level, seed, reference, success and why not,
-  the nominal peak it was judged against, cached, key, then the metrics (``EpisodeMetrics.flat``).
+* ``sweep.csv``: one row per episode: family, level, seed, reference, success (the combined
+  rule) and why not, the shared target, each other rule's verdict (1 or 0), the reference's own
+  nominal peak, cached, key, then the metrics (``EpisodeMetrics.flat``).
 * ``sweep.pdf``: :mod:`workbench.report.robustness` (scores, robustness curves).
 
 The PDF and the CSV are written first and ``sweep.json`` (the index a comparison reads) last.
@@ -17,11 +18,12 @@ from pathlib import Path
 
 from workbench.analysis.metrics import flatten
 from workbench.io import atomic_write_text, check_output_dir, check_output_file, csv_table, dumps, sanitise
-from workbench.results.sweep import SweepResult
+from workbench.results.sweep import RULES, SweepResult
 
 OUTPUT_FILES = ("sweep.json", "sweep.csv", "sweep.pdf")
 #: the CSV's first columns (the metrics' flattened keys follow)
-ROW_COLUMNS = ("family", "level", "seed", "reference", "success", "why", "nominal_peak_rad", "cached", "key")
+ROW_COLUMNS = ("family", "level", "seed", "reference", "success", "why", "target_rad", *RULES[1:],
+               "nominal_peak_rad", "cached", "key")
 
 
 def check_outputs(out: str | Path, json_path: str | Path | None,
@@ -61,7 +63,8 @@ def sweep_csv(result: SweepResult) -> str:
     rows = []
     for r in result.rows:
         head = {"family": r.family, "level": r.label, "seed": r.seed, "reference": r.reference,
-                "success": int(r.success), "why": r.why, "nominal_peak_rad": r.nominal_peak_rad,
+                "success": int(r.success), "why": r.why, "target_rad": r.target_rad,
+                **{rule: int(r.passed(rule)) for rule in RULES[1:]}, "nominal_peak_rad": r.nominal_peak_rad,
                 "cached": int(r.cached), "key": r.key}
         rows.append(sanitise({**head, **flatten(r.metrics)}))
     return csv_table(rows, ROW_COLUMNS)

@@ -51,7 +51,16 @@ from typing import Any, TextIO
 
 from workbench.errors import UsageError, one_line
 from workbench.io import file_digest, model_digest
-from workbench.results.sweep import NOMINAL, FamilyInfo, SweepResult, SweepRow, judge, task1_goals
+from workbench.results.sweep import (
+    NOMINAL,
+    TARGET_FIXED,
+    TARGET_OPTIMUM,
+    FamilyInfo,
+    SweepResult,
+    SweepRow,
+    checks,
+    task1_goals,
+)
 from workbench.scenario import Scenario
 from workbench.sweep.cache import (
     FOLDER_MAX_FILES,
@@ -62,7 +71,7 @@ from workbench.sweep.cache import (
     folder_digest,
     is_user_file,
 )
-from workbench.sweep.config import CACHE_SUBDIR, DEFAULT_REFERENCES, SweepConfig
+from workbench.sweep.config import CACHE_SUBDIR, DEFAULT_OPTIMUM, DEFAULT_REFERENCES, SweepConfig
 from workbench.sweep.families import FAMILIES
 from workbench.sweep.server import host_process
 from workbench.worker import DIED, TIMEOUT, Outcome, WorkerProcess, sigint_ignored
@@ -108,6 +117,10 @@ class SweptReference:
     source_file: str = ""
     #: the whole-body controller it runs under (its name carries it, ``energy@robust``, unless ``nominal``)
     controller: str = "nominal"
+    #: it declares ``is_optimum``: its nominal peak sets the shared target (``docs/sweep.md``)
+    is_optimum: bool = False
+    #: run for the target alone (its nominal episodes), not scored: the sweep did not name it
+    target_only: bool = False
 
     def part(self, files: list[str], modules: list[str]) -> dict[str, Any]:
         """The reference's part of an episode's cache key, with what it read and imported on that episode's reset."""
@@ -129,20 +142,21 @@ def warm_up_in(host: WorkerProcess, base: Scenario) -> None:
 
 
 def resolve_references(specs: tuple[str, ...] | None, warn: Callable[[str], None], host: WorkerProcess,
-                       limit_s: float = math.inf, exclude: tuple[Path, ...] = ()) -> tuple[
+                       limit_s: float = math.inf, exclude: tuple[Path, ...] = (), strict: bool = True) -> tuple[
         list[SweptReference], dict[str, str]]:
     """Construct each reference once in ``host``; those that fail are skipped (defaults) or refused (named ones).
 
     ``limit_s``: how long a constructor may take; ``exclude``: folders not hashed with a reference's
-    folder (the sweep's outputs and cache).
+    folder (the sweep's outputs and cache); ``strict=False``: named references that fail are skipped too.
     """
     from workbench.sweep.server import Construct
 
-    explicit = specs is not None
+    named = specs is not None
+    explicit = named and strict
     refs: list[SweptReference] = []
     skipped: dict[str, str] = {}
     used: dict[str, int] = {}
-    for spec in specs if explicit else DEFAULT_REFERENCES:  # type: ignore[union-attr]
+    for spec in specs if named else DEFAULT_REFERENCES:  # type: ignore[union-attr]
         base = spec.rpartition(":")[2] if ":" in spec else spec  # references.reference_name, without importing them
         used[base] = used.get(base, 0) + 1
         name = base if used[base] == 1 else f"{base}-{used[base]}"
@@ -170,7 +184,8 @@ def resolve_references(specs: tuple[str, ...] | None, warn: Callable[[str], None
                 warn(f"reference {name}: its folder {where} holds more than {FOLDER_MAX_FILES} files; the cache key "
                      f"covers the first {FOLDER_MAX_FILES} (keep a reference in a folder of its own)")
         refs.append(SweptReference(name, spec, info["target"], source, list(info.get("files", [])),
-                                   list(info.get("modules", [])), folder, source_file))
+                                   list(info.get("modules", [])), folder, source_file,
+                                   is_optimum=bool(info.get("is_optimum", False))))
     return refs, skipped
 
 
@@ -209,7 +224,10 @@ def under_controllers(refs: list[SweptReference], controllers: tuple[str, ...]) 
 
 
 def plan(config: SweepConfig, refs: list[SweptReference]) -> list[PlannedEpisode]:
-    """Every episode: per reference, the nominal ones (one per initial angle) first, then the families."""
+    """Every episode: per reference, the nominal ones (one per initial angle) first, then the families.
+
+    A reference run for the target alone (``target_only``) runs its nominal episodes only.
+    """
     base = config.base
     first_seed = config.seeds[0]
     cells: list[tuple[str, Any, str, int, Scenario, float]] = []
@@ -232,9 +250,37 @@ def plan(config: SweepConfig, refs: list[SweptReference]) -> list[PlannedEpisode
         for q in angles:
             out.append(PlannedEpisode(NOMINAL, q, f"{q:g}", first_seed, ref,
                                       _nominal_scenario(base, q, first_seed).replace(controller=c), q))
+        if ref.target_only:
+            continue
         for name, level, label, seed, sc, q2 in cells:
             out.append(PlannedEpisode(name, level, label, seed, ref, sc.replace(controller=c), q2))
     return out
+
+
+def target_reference(config: SweepConfig, refs: list[SweptReference], warn: Callable[[str], None],
+                     host: WorkerProcess, limit_s: float, exclude: tuple[Path, ...]) -> SweptReference | None:
+    """The reference whose nominal peaks set the shared target: the optimum (``is_optimum``) under the
+    nominal controller; ``None`` with ``--target-rad``.
+
+    Where the sweep does not run the optimum under the nominal controller, it is added for its
+    nominal episodes alone (``target_only``): the one swept under another controller, else
+    :data:`DEFAULT_OPTIMUM` (:func:`prepare` says so once its nominal episodes can start).  An optimum that
+    cannot be constructed is refused (one line, exit code 2).
+    """
+    if config.target_rad is not None:
+        return None
+    for r in refs:
+        if r.is_optimum and r.controller == "nominal":
+            return r
+    known = next((r for r in refs if r.is_optimum), None)
+    if known is not None:
+        return replace(known, name=known.name.split("@")[0], controller="nominal", target_only=True)
+    found, _ = resolve_references((DEFAULT_OPTIMUM,), lambda text: None, host, limit_s, exclude, strict=False)
+    if not found or not found[0].is_optimum:
+        raise UsageError(f"the target is {config.success_fraction:g} x the optimum's nominal peak, and the "
+                         f"optimum {DEFAULT_OPTIMUM!r} cannot be constructed: give --target-rad RAD (a fixed "
+                         "amplitude) instead")
+    return replace(found[0], target_only=True)
 
 
 def assign_keys(episodes: list[PlannedEpisode], warn: Callable[[str], None], explicit: bool, host: WorkerProcess,
@@ -285,7 +331,11 @@ def assign_keys(episodes: list[PlannedEpisode], warn: Callable[[str], None], exp
                 part["unread"] = True
             keys[memo] = (episode_key(model, scenario, part, __version__, code), complete)
         e.key, e.cacheable = keys[memo]
+    target_only = {e.reference.name for e in episodes if e.reference.target_only}
     for name, error in broken.items():
+        if name in target_only:
+            raise UsageError(f"the target is a fraction of {name}'s nominal peak, and {name} cannot start its "
+                             f"nominal episode: {error}; give --target-rad RAD (a fixed amplitude) instead")
         if explicit:
             raise UsageError(f"--reference {name}: cannot start its nominal episode: {error}")
         warn(f"skipping reference {name}: {error}")
@@ -543,6 +593,8 @@ class Plan:
     refs: list[SweptReference]
     skipped: dict[str, str]
     episodes: list[PlannedEpisode]
+    #: the reference whose nominal peaks set the shared target (``None``: ``--target-rad``)
+    target: SweptReference | None = None
     cached: dict[str, dict[str, Any]] = field(default_factory=dict)
     todo: list[PlannedEpisode] = field(default_factory=list)
 
@@ -564,14 +616,19 @@ def prepare(config: SweepConfig, cache: ResultCache, warn: Callable[[str], None]
         refs, skipped = resolve_references(config.references, warn, host, config.episode_limit_s(config.base),
                                            exclude)
         refs = under_controllers(refs, config.controllers)
-        episodes = plan(config, refs)
+        target = target_reference(config, refs, warn, host, config.episode_limit_s(config.base), exclude)
+        extra = [target] if target is not None and target.target_only else []
+        episodes = plan(config, refs + extra)
         episodes, broken = assign_keys(episodes, warn, explicit=config.references is not None, host=host,
                                        limit_s=config.episode_limit_s)
+    if target is not None and target.target_only:
+        warn(f"{target.name} is not swept: its nominal episodes run to set the target "
+             f"({config.success_fraction:g} x its nominal peak)")
     skipped.update(broken)
     refs = [r for r in refs if r.name not in broken]
     if not refs:
         raise UsageError("no reference can run: " + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
-    p = Plan(refs, skipped, episodes)
+    p = Plan(refs, skipped, episodes, target)
     if lookup:
         look_up(p, cache)
     return p
@@ -594,25 +651,49 @@ def look_up(p: Plan, cache: ResultCache) -> Plan:
     return p
 
 
+def targets(config: SweepConfig, episodes: list[PlannedEpisode], results: dict[str, dict[str, Any]],
+            target: SweptReference | None) -> tuple[dict[float, float | None], dict[float, float | None]]:
+    """The shared target per initial angle, and the optimum's nominal peak it comes from (``{}`` with a fixed
+    target): ``config.success_fraction`` x the peak of ``target``'s nominal episode from that angle (``None``
+    where that episode did not finish ok), or ``config.target_rad`` from every angle."""
+    angles = sorted({e.nominal_q2 for e in episodes})
+    if target is None:
+        return {q: float(config.target_rad) for q in angles}, {}  # type: ignore[arg-type]
+    peaks: dict[float, float | None] = {}
+    for e in episodes:
+        if e.family == NOMINAL and e.reference.name == target.name:
+            peaks[e.nominal_q2] = _ok_peak(results[e.key]["metrics"])
+    return ({q: (config.success_fraction * peaks[q] if peaks.get(q) is not None else None) for q in angles},
+            peaks)
+
+
+def _ok_peak(m: dict[str, Any]) -> float | None:
+    peak = m.get("peak_q2_rad")
+    return float(peak) if m.get("status") == "ok" and peak is not None and math.isfinite(peak) else None
+
+
 def judge_rows(config: SweepConfig, episodes: list[PlannedEpisode], results: dict[str, dict[str, Any]],
-               cached: set[str]) -> list[SweepRow]:
-    """One row per planned episode, judged against its reference's nominal peak from its initial angle."""
+               cached: set[str], target: dict[float, float | None]) -> list[SweepRow]:
+    """One row per planned episode of a scored reference (not one run for the target alone), judged by every
+    rule (:func:`~workbench.results.sweep.checks`): against ``target`` (the shared target per initial angle)
+    and, for the relative rules, its reference's own nominal peak from its initial angle."""
     nominal: dict[tuple[str, float], float | None] = {}
     for e in episodes:
         if e.family == NOMINAL:
-            m = results[e.key]["metrics"]
-            peak = m.get("peak_q2_rad")
-            ok = m.get("status") == "ok" and peak is not None and math.isfinite(peak)
-            nominal[(e.reference.name, e.nominal_q2)] = float(peak) if ok else None
+            nominal[(e.reference.name, e.nominal_q2)] = _ok_peak(results[e.key]["metrics"])
     goals = task1_goals()
     rows = []
     for e in episodes:
+        if e.reference.target_only:
+            continue
         m = results[e.key]["metrics"]
         peak = nominal.get((e.reference.name, e.nominal_q2))
-        success, why = judge(m, peak, config.success_fraction, goals)
+        verdicts, why = checks(m, target.get(e.nominal_q2), peak, config.success_fraction, goals)
+        if not verdicts["combined"] and target.get(e.nominal_q2) is None and not why.startswith("status"):
+            why = f"no target from q2_0 = {e.nominal_q2:g}: the optimum's nominal episode did not finish ok"
         rows.append(SweepRow(family=e.family, level=e.level, label=e.label, seed=e.seed, reference=e.reference.name,
-                             metrics=m, nominal_peak_rad=peak, success=success, why=why, key=e.key,
-                             cached=e.key in cached))
+                             metrics=m, nominal_peak_rad=peak, success=verdicts["combined"], why=why, key=e.key,
+                             cached=e.key in cached, target_rad=target.get(e.nominal_q2), checks=verdicts))
     return rows
 
 
@@ -651,7 +732,8 @@ def sweep(config: SweepConfig, cache_dir: Path, stream: TextIO | None = None,
             warm_up_in(host, config.base)
     results, what = run_episodes(config, p.todo, cache, stream, say, warmed=True)
     results.update(p.cached)
-    rows = judge_rows(config, p.episodes, results, set(p.cached))
+    target, optimum_peaks = targets(config, p.episodes, results, p.target)
+    rows = judge_rows(config, p.episodes, results, set(p.cached), target)
     families = [FamilyInfo(name=f.name, keys=f.keys, unit=f.unit, random=f.random, description=f.description,
                            levels=tuple(tuple(lv) if isinstance(lv, list) else lv for lv in config.levels_of(f.name)),
                            labels=tuple(f.label(lv) for lv in config.levels_of(f.name)), pair=f.pair)
@@ -659,6 +741,12 @@ def sweep(config: SweepConfig, cache_dir: Path, stream: TextIO | None = None,
     goals = task1_goals()
     settings = {
         "success_fraction": config.success_fraction,
+        "target": {"rule": TARGET_FIXED if p.target is None else TARGET_OPTIMUM,
+                   "fraction": None if p.target is None else config.success_fraction,
+                   "reference": None if p.target is None else p.target.name,
+                   "added": p.target is not None and p.target.target_only,
+                   "target_rad": {f"{q:g}": v for q, v in target.items()},
+                   "optimum_peak_rad": {f"{q:g}": v for q, v in optimum_peaks.items()}},
         "task1_goals": {"y_e_max_mm": goals[0], "orientation_max_mrad": goals[1], "yaw_max_mrad": goals[2]},
         "base_scenario": config.base.to_dict(),
         "duration_s": config.base.duration_s,

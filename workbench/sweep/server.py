@@ -51,7 +51,7 @@ class Setup:
 
 @dataclass(frozen=True)
 class Construct:
-    """Construct the reference ``spec``: ``{"target", "source_file", "files", "modules"}`` or
+    """Construct the reference ``spec``: ``{"target", "source_file", "files", "modules", "is_optimum"}`` or
     ``{"error", "usage"}`` (``usage``: the spec itself is bad, exit code 2)."""
 
     spec: str
@@ -195,7 +195,7 @@ def construct(job: Construct) -> dict[str, Any]:
         source = ""
     target = job.spec if ":" in job.spec else f"{cls.__module__}:{getattr(cls, '__qualname__', cls)}"
     return {"target": target, "source_file": os.path.abspath(source) if source else "", "files": reads.files,
-            "modules": sorted(modules)}
+            "modules": sorted(modules), "is_optimum": getattr(cls, "is_optimum", False) is True}
 
 
 def reset(job: Reset) -> dict[str, Any]:
