@@ -47,7 +47,7 @@ def column_pages(result: CompareResult, title: str, subtitle: str, rows: list[st
     for chunk in chunks(refs, MAX_COLUMNS):
         fig = new_page(title, subtitle)
         grid = fig.add_gridspec(len(rows), len(chunk), left=0.055, right=0.9, top=0.845, bottom=0.07,
-                                hspace=0.42 if len(rows) < 5 else 0.36, wspace=0.12)
+                                hspace=0.42 if len(rows) < 5 else 0.36, wspace=0.12 if sharey else 0.3)
         axes: list[list[Any]] = [[] for _ in rows]
         for j, r in enumerate(chunk):
             if not any(e.has_trace for e in by[r.name]):
@@ -149,8 +149,7 @@ def figure_set(result: CompareResult, titles: Sequence[str] | None = None) -> li
                               f"The first-priority task the swing must not disturb, q2(0) = {q0} rad: end-effector y "
                               "error, end-effector Euler angles about x, y, z (phi, theta, psi) of its deviation "
                               "R R_ref^T from the held home orientation (the absolute angles sit at the gimbal lock "
-                              "theta = -pi/2), and platform yaw q1. Each panel has its own y scale: the errors of "
-                              "the references differ by orders of magnitude (the comparison table has their peaks).",
+                              "theta = -pi/2), and platform yaw q1; each panel on its own y scale.",
                               ["y_e [mm]", "phi [mrad]", "theta [mrad]", "psi [mrad]", "q1 [mrad]"],
                               task1, sharey=False)
 

@@ -142,9 +142,8 @@ def _trace(e: EpisodeOutcome | None) -> Any:
 def _subtitle(opt: ReferenceInfo | None, constants: tuple[float, float, str] | None) -> str:
     text = ("What each reference commanded after the workbench's shaping (q5_ref solid, q7_ref dashed)"
             + (f" beside the optimum's ({opt.name}: wide pale lines)" if opt is not None else "")
-            + ", against the phase of each episode's own swing, psi = atan2(-q2dot/omega, q2 - q2_c), q2_c the "
-            "centre it swings about (q2 averaged over one period: an elbow posture held away from home shifts it): "
-            "the axis "
+            + ", against the phase of each episode's own swing, psi = atan2(-q2dot/omega, q2 - q2_c) (q2_c: its "
+            "centre, the mean of q2 over a period): the axis "
             "counts swings, integers are the positive extremes of q2 (grey, right axis), halves the negative ones, "
             "so a reversal at the same abscissa is at the same point of the swing. Shaded: the last half swing "
             "before the horizon T (dotted), where "
@@ -152,8 +151,8 @@ def _subtitle(opt: ReferenceInfo | None, constants: tuple[float, float, str] | N
             + " the elbows to a bound and holds them through the final extreme"
             + (" (the final shot)." if opt is not None else "."))
     if constants is not None:
-        eq, omega, where = constants
-        text += f" omega = {fmt(omega)} rad/s ({where}; q2_eq at the home pose {fmt(eq)} rad)."
+        _, omega, where = constants
+        text += f" omega = {fmt(omega)} rad/s ({where})."
     return text
 
 
