@@ -58,12 +58,15 @@ OPTION_FIELDS = {
     "checkpoint_every": "checkpoint_every", "max_wall": "max_wall_s", "rand_mass": "randomise_mass",
     "rand_cable": "randomise_cable", "noise_q": "noise_q", "noise_qdot": "noise_qdot",
     "rand_delay": "randomise_delay_ms", "seed": "seed", "threads": "threads", "n_envs": "n_envs",
-    "init_policy": "init_policy",
+    "init_policy": "init_policy", "rand_mismatch": "randomise_mismatch", "rand_payload": "randomise_payload_kg",
+    "rand_friction": "randomise_friction_Nm", "rand_damping": "randomise_damping_Nms",
+    "rand_torque_noise": "randomise_torque_noise_Nm", "controller": "controller",
 }
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from baselines.sac.config import PRESETS, SACConfig
+    from workbench.scenario import CONTROLLERS
     from workbench.sim.env_config import REWARDS
 
     D = SACConfig()  # the defaults (one home: the dataclass) = the shipped ``sac`` policy's configuration
@@ -148,6 +151,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="sensor noise on the observed qdot [rad/s]")
     p.add_argument("--rand-delay", type=finite_float(0.0, 200.0, "ms"), default=None, metavar="MS",
                    help="domain randomisation: actuation delay drawn per episode from [0, MS] ms")
+    p.add_argument("--rand-mismatch", action="store_const", const=True, default=None,
+                   help="randomise the simulated plant only, the controller keeping the nominal model (the sweep's "
+                   "perturbations: --rand-mass scales all masses by one draw, --rand-cable the cable, --noise-q/"
+                   "--noise-qdot bound U(0, STD) sensor noise the controller sees too, --rand-delay the actuation's)")
+    p.add_argument("--rand-payload", type=finite_float(0.0, 5.0, "kg"), default=None, metavar="KG",
+                   help="with --rand-mismatch: a payload at the flange drawn from U(0, KG)")
+    p.add_argument("--rand-friction", type=finite_float(0.0, 10.0, "N m"), default=None, metavar="NM",
+                   help="with --rand-mismatch: dry friction in each arm joint drawn from U(0, NM)")
+    p.add_argument("--rand-damping", type=finite_float(0.0, 10.0, "N m s/rad"), default=None, metavar="NMS",
+                   help="with --rand-mismatch: viscous damping in each arm joint drawn from U(0, NMS)")
+    p.add_argument("--rand-torque-noise", type=finite_float(0.0, 10.0, "N m"), default=None, metavar="NM",
+                   help="with --rand-mismatch: Gaussian torque noise of a std drawn from U(0, NM)")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None, metavar="NAME",
+                   help=f"whole-body controller trained and evaluated on: {', '.join(CONTROLLERS)} "
+                   f"(default {D.controller})")
     p.add_argument("--init-policy", default=None, metavar="POLICY.zip",
                    help="start from this policy's weights (relative paths: the project's); a missing, truncated or "
                    "foreign archive is refused before training")

@@ -48,6 +48,8 @@ _NUMBERS: dict[str, tuple[float, float, bool, bool]] = {
     "randomise_mass": (0.0, 0.5, False, True), "randomise_cable": (0.0, 0.5, False, True),
     "noise_q": (0.0, 1.0, False, False), "noise_qdot": (0.0, 1.0, False, False),
     "randomise_delay_ms": (0.0, 200.0, False, False), "max_wall_s": (0.0, 1e9, True, False),
+    "randomise_payload_kg": (0.0, 5.0, False, False), "randomise_friction_Nm": (0.0, 10.0, False, False),
+    "randomise_damping_Nms": (0.0, 10.0, False, False), "randomise_torque_noise_Nm": (0.0, 10.0, False, False),
 }
 
 
@@ -112,6 +114,14 @@ class SACConfig:
     noise_q: float = 0.0
     noise_qdot: float = 0.0
     randomise_delay_ms: float = 0.0
+    #: randomise the simulated plant only, the controller keeping the nominal model (the sweep's perturbations)
+    randomise_mismatch: bool = False
+    randomise_payload_kg: float = 0.0
+    randomise_friction_Nm: float = 0.0
+    randomise_damping_Nms: float = 0.0
+    randomise_torque_noise_Nm: float = 0.0
+    #: the whole-body controller it trains (and is evaluated) on: nominal, observer, estimator or robust
+    controller: str = "nominal"
     eval_every: int = 750
     eval_q2_0: list[float] = field(default_factory=lambda: list(INITIAL_ANGLES))
     checkpoint_every: int = 5000
@@ -162,15 +172,20 @@ class SACConfig:
                              "value) or a number > 0")
         if self.init_policy is not None and not (isinstance(self.init_policy, str) and self.init_policy.strip()):
             raise UsageError(f"init_policy = {self.init_policy!r}: expected the path of a policy.zip (or null)")
-        self.scenario()  # validates q2_0, duration, mode
+        if not isinstance(self.randomise_mismatch, bool):
+            raise UsageError(f"randomise_mismatch = {self.randomise_mismatch!r}: expected true or false")
+        self.scenario()  # validates q2_0, duration, mode, controller
         self.randomisation()
 
     def scenario(self) -> Scenario:
-        return Scenario(q2_0=self.q2_0, duration_s=self.duration_s, mode=self.mode, seed=self.seed)
+        return Scenario(q2_0=self.q2_0, duration_s=self.duration_s, mode=self.mode, seed=self.seed,
+                        controller=self.controller)
 
     def randomisation(self) -> Randomisation:
         return Randomisation(self.randomise_mass, self.randomise_cable, self.noise_q, self.noise_qdot,
-                             self.randomise_delay_ms)
+                             self.randomise_delay_ms, mismatch=self.randomise_mismatch,
+                             payload_kg=self.randomise_payload_kg, friction_Nm=self.randomise_friction_Nm,
+                             damping_Nms=self.randomise_damping_Nms, torque_noise_Nm=self.randomise_torque_noise_Nm)
 
     def make_env(self, randomise: bool = True) -> SwingUpEnv:
         """The training environment (``randomise=False``: the nominal one used for evaluation)."""
@@ -222,7 +237,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "sac-paper": {"reward": "paper", "net_arch": [256, 256, 256, 256], "total_timesteps": 97_500,
                   "learning_starts": 100, "q2_0_range": None, "q2_0": 0.1, "seed": 0, "eval_every": 1500},
     # domain randomisation (the paper's future work): the nominal policy trained on under randomised
-    # masses, cable length, sensor noise and actuation delay
+    # masses, cable length, sensor noise and actuation delay (the model itself randomised: the controller
+    # knows each draw).  A run on the robust controller with the sweep's perturbations hidden from it
+    # (--controller robust --rand-mismatch) swung less and scored lower: models/SAC.md
     "sac-dr": {"randomise_mass": 0.15, "randomise_cable": 0.15, "noise_q": 0.005, "noise_qdot": 0.05,
                "randomise_delay_ms": 30.0, "init_policy": "models/sac/policy.zip", "total_timesteps": 60_000,
                "max_wall_s": 870.0},

@@ -12,7 +12,7 @@ from workbench.control import SingularJacobian
 from workbench.plant.model import NV, Q2
 from workbench.references.protocol import ElbowSample
 from workbench.references.shaping import make_shaper
-from workbench.scenario import Scenario
+from workbench.scenario import PERTURBATION_KEYS, Scenario
 from workbench.sim.env import (
     ENV_ID,
     TASK1_GOALS,
@@ -296,3 +296,46 @@ def test_delay_holds_the_previous_action_for_the_drawn_delay() -> None:
             assert np.array_equal(obs, plain._observe()), (seed, d)
             assert np.array_equal(delayed.plant.data.qpos, q)
     assert len(drawn) > 1  # drawn per episode
+
+
+# ------------------------------------------------------------------------------ a plant the controller does not know
+MISMATCH = Randomisation(mass=0.2, cable=0.2, mismatch=True, payload_kg=0.3, friction_Nm=0.5, damping_Nms=0.5)
+
+
+def test_a_mismatched_episode_is_the_sweeps_episode_on_the_drawn_plant() -> None:
+    """With ``mismatch`` the environment runs exactly what a sweep runs on the drawn scenario: the
+    simulated plant perturbed, the controller on the nominal model (the runner's own Episode)."""
+    e = SwingUpEnv(SHORT, agent_rate_hz=20.0, randomisation=MISMATCH)
+    actions = np.random.default_rng(5).uniform(-1, 1, size=(10, 2))
+    obs, _ = e.reset(seed=3)
+    drawn = {k: v for k, v in e.reset(seed=3)[1].items() if k in {p.key for p in PERTURBATION_KEYS}}
+    assert set(drawn) == {"mass_scale", "cable_length_scale", "payload_mass_kg", "joint_friction_Nm",
+                          "joint_damping_Nms"}
+    seen = [obs]
+    for a in actions:
+        seen.append(e.step(a)[0])
+    nominal = e._nominal_plant
+    trace = Episode(SHORT.replace(**drawn), nominal, e._nominal_controller).run(Replay(actions, 20.0), "replay")
+    k = np.arange(len(actions)) * e.hold_steps
+    assert np.array_equal(np.array(seen)[:-1, :NV], trace.q[k].astype(np.float32))
+    # the simulated plant is the perturbed one, the controller's the nominal one
+    assert e.plant is not nominal and e.plant.model.body_mass[1:].sum() != pytest.approx(
+        nominal.model.body_mass[1:].sum())
+    assert np.array_equal(nominal.model.body_mass, e._nominal["body_mass"])
+
+
+def test_mismatch_draws_stay_in_their_bounds_and_repeat_for_a_seed() -> None:
+    r = Randomisation(mass=0.2, cable=0.1, noise_q=0.002, noise_qdot=0.02, delay_ms=10.0, mismatch=True,
+                      payload_kg=0.3, friction_Nm=0.5, damping_Nms=0.5, torque_noise_Nm=0.4)
+    bounds = {"mass_scale": (0.8, 1.2), "cable_length_scale": (0.9, 1.1), "payload_mass_kg": (0, 0.3),
+              "joint_friction_Nm": (0, 0.5), "joint_damping_Nms": (0, 0.5), "sensor_noise_q_rad": (0, 0.002),
+              "sensor_noise_qdot_rad_s": (0, 0.02), "torque_noise_Nm": (0, 0.4), "delay_ms": (0, 10)}
+    draws = [r.scenario_draw(np.random.default_rng(s)) for s in range(50)]
+    for d in draws:
+        assert set(d) == set(bounds)
+        assert all(bounds[k][0] <= v <= bounds[k][1] for k, v in d.items())
+        assert float(d["delay_ms"]).is_integer()  # whole control steps
+    assert draws[7] == r.scenario_draw(np.random.default_rng(7))
+    assert Randomisation(mass=0.2).scenario_draw(np.random.default_rng(0)) == {}  # not a mismatch
+    with pytest.raises(ValueError, match="payload_kg"):
+        Randomisation(payload_kg=0.1)  # a perturbation the controller would know: refused

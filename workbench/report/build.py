@@ -22,7 +22,7 @@ from workbench.report.headline import bars_page
 from workbench.report.overlays import overlay_page
 from workbench.report.parallel import write_parallel
 from workbench.report.phase import PHASE_TITLE, phase_page_count, phase_pages
-from workbench.report.robustness import FAMILY_TITLE, family_page
+from workbench.report.sweep_scores import FAMILY_TITLE, family_page
 from workbench.report.tables import table_page_count, table_pages
 from workbench.report.title import title_page
 from workbench.report.training import page_title, training_page

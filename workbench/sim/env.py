@@ -153,6 +153,9 @@ class SwingUpEnv(gym.Env):
         m = self.plant.model
         self._nominal = {k: getattr(m, k).copy() for k in ("body_mass", "body_inertia", "body_pos", "body_ipos")}
         self._build_controller()
+        #: the nominal plant and controller a mismatched episode's simulated plant differs from
+        self._nominal_plant, self._nominal_controller = self.plant, self.controller
+        self._obs_std = (self.randomisation.noise_q, self.randomisation.noise_qdot)  # the observation's noise
         self.dt = self.plant.dt
         self.hold_steps = max(1, int(round(1.0 / (self.agent_rate_hz * self.dt))))
         self.n_steps = int(round(sc.duration_s / self.dt))
@@ -216,6 +219,22 @@ class SwingUpEnv(gym.Env):
         self._build_controller()
         return drawn
 
+    def _mismatched_plant(self) -> dict[str, float]:
+        """Draw this episode's perturbation (:meth:`Randomisation.scenario_draw`) and simulate the plant it
+        makes, the controller keeping the nominal model: the episode runner's own construction
+        (:class:`~workbench.sim.runner.Episode`, as in a sweep).  Returns the drawn keys."""
+        from workbench.sim.runner import Episode
+
+        drawn = self.randomisation.scenario_draw(self.np_random)
+        sc = self.scenario.replace(**drawn, seed=int(self.np_random.integers(2**31 - 1)))
+        ep = Episode(sc, plant=self._nominal_plant, controller=self._nominal_controller)
+        self.plant, self.controller, self.loop = ep.plant, ep.controller, ep.loop
+        self.q_eq = ep.q_eq
+        self.q2_eq = float(self.q_eq[Q2])
+        self.omega = swing_omega(self.plant, self.controller.task1, self.q_eq)
+        self._obs_std = (drawn.get("sensor_noise_q_rad", 0.0), drawn.get("sensor_noise_qdot_rad_s", 0.0))
+        return drawn
+
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start at rest with task 1 satisfied; ``options={"q2_0": x}`` overrides the initial angle.
@@ -227,9 +246,12 @@ class SwingUpEnv(gym.Env):
         if seed is None and self._np_random is None:
             seed = self.scenario.seed
         super().reset(seed=seed)
-        drawn = self._randomise_dynamics() if self.randomisation.dynamics else {}
+        if self.randomisation.mismatch:
+            drawn = self._mismatched_plant()
+        else:
+            drawn = self._randomise_dynamics() if self.randomisation.dynamics else {}
         self._delay = 0
-        if self.randomisation.delay_ms > 0.0:
+        if self.randomisation.delay_ms > 0.0 and not self.randomisation.mismatch:
             top = int(round(self.randomisation.delay_ms * 1e-3 / self.dt))
             self._delay = int(self.np_random.integers(0, top + 1))
             drawn["delay_ms"] = self._delay * self.dt * 1e3
@@ -285,10 +307,10 @@ class SwingUpEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         d = self.plant.data
-        r = self.randomisation
+        noise_q, noise_qdot = self._obs_std
         noise = None
-        if r.noise_q > 0.0 or r.noise_qdot > 0.0:
-            std = np.concatenate([np.full(NV, r.noise_q), np.full(NV, r.noise_qdot)])
+        if noise_q > 0.0 or noise_qdot > 0.0:
+            std = np.concatenate([np.full(NV, noise_q), np.full(NV, noise_qdot)])
             noise = std * self.np_random.standard_normal(2 * NV)
         return observation(d.qpos, d.qvel, noise)
 

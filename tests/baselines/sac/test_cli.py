@@ -261,7 +261,15 @@ def test_cli_train_refuses_bad_input(tmp_path: Path, capsys: pytest.CaptureFixtu
     with pytest.raises(SystemExit) as exc:
         main(["train", "sac", "--net", "256,x"])
     assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "sac", "--controller", "robustish"])
+    assert exc.value.code == 2
     capsys.readouterr()
+    # a perturbation the controller would know (the model rebuilt) cannot carry the mismatch-only draws
+    code = main(["train", "sac", "--rand-payload", "0.2", "--out", str(tmp_path / "o"),
+                 "--run-dir", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 2 and "payload_kg" in err and "mismatch" in err and len(err.strip().splitlines()) == 1
     code = main(["train", "sac", "--resume", "--run-dir", str(tmp_path / "none"), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2 and "no checkpoint" in err and len(err.strip().splitlines()) == 1
