@@ -75,7 +75,10 @@ def sweep_family_page(result: CompareResult) -> Figure:
     sweep = result.sweep
     assert sweep is not None
     refs = [r.name for r in result.references]
-    return family_page(refs, sweep.families, sweep.target, sweep.path)
+    controller = getattr(result.config.base, "controller", "nominal")
+    where = sweep.path + ("" if controller == "nominal" else f" (its NAME@{controller}: the {controller} controller, "
+                          "this comparison's)")
+    return family_page(refs, sweep.families, sweep.target, where)
 
 
 def page_plan(result: CompareResult) -> list[str]:

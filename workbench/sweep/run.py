@@ -726,8 +726,10 @@ def sweep(config: SweepConfig, cache_dir: Path, stream: TextIO | None = None,
         if on_planned is not None:
             on_planned()
         look_up(p, cache)
-        say(f"{len(p.episodes)} episodes ({len(p.refs)} references x {len(config.families)} families, "
-            f"{len(p.cached) + len(p.todo)} distinct): {len(p.cached)} cached, {len(p.todo)} to run")
+        extra = sum(1 for e in p.episodes if e.reference.target_only)
+        for_target = f", {extra} more of {p.target.name} for the target" if extra and p.target is not None else ""
+        say(f"{len(p.episodes) - extra} episodes ({len(p.refs)} references x {len(config.families)} families"
+            f"{for_target}; {len(p.cached) + len(p.todo)} distinct): {len(p.cached)} cached, {len(p.todo)} to run")
         if p.todo and not config.scheduler:  # the kernels, once, before the local workers' children look for them
             warm_up_in(host, config.base)
     results, what = run_episodes(config, p.todo, cache, stream, say, warmed=True)
