@@ -621,6 +621,10 @@ def prepare(config: SweepConfig, cache: ResultCache, warn: Callable[[str], None]
         episodes = plan(config, refs + extra)
         episodes, broken = assign_keys(episodes, warn, explicit=config.references is not None, host=host,
                                        limit_s=config.episode_limit_s)
+    if target is not None and target.name in broken:  # swept, but skipped: no nominal peak to set the target
+        raise UsageError(f"the target is a fraction of {target.name}'s nominal peak, and {target.name} cannot start "
+                         f"its nominal episode: {broken[target.name]}; give --target-rad RAD (a fixed amplitude) "
+                         "instead")
     if target is not None and target.target_only:
         warn(f"{target.name} is not swept: its nominal episodes run to set the target "
              f"({config.success_fraction:g} x its nominal peak)")
