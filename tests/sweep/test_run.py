@@ -216,9 +216,9 @@ def test_a_comparison_finds_the_sweeps_scores_where_they_apply(remote, tmp_path,
     first = tables_of(SimpleNamespace(robustness=found))[0][1]
     assert len(first) == len(TABLES[0][1]) + 1 and first[-1].value(m[0]) == found["energy"]
     # with the sweep's rules read too: the swing score beside the combined one
-    from workbench.compare.outputs import sweep_for_controller
+    from workbench.compare.outputs import load_robustness, sweep_for_controller
 
-    sweep = sweep_for_controller(remote.out / "sweep.json", "nominal")
+    sweep = sweep_for_controller(load_robustness(tmp_path, base, remote.out / "sweep.json")[1], "nominal")
     assert sweep is not None and sweep.scores == found and sweep.target["rule"] == "fixed"
     first = tables_of(SimpleNamespace(robustness=found, sweep=sweep))[0][1]
     assert len(first) == len(TABLES[0][1]) + 2

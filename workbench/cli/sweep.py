@@ -161,6 +161,7 @@ def _run(args: argparse.Namespace, host: WorkerProcess) -> int:
 def _summary(result: SweepResult) -> None:
     """The scores on the terminal: one line per reference, best first (by the combined rule)."""
     from workbench.report import fmt
+    from workbench.report.sweep_scores import target_text
     from workbench.results.sweep import RULES
 
     by_rule = result.rule_scores()
@@ -171,10 +172,6 @@ def _summary(result: SweepResult) -> None:
     print(f"{'reference':<{width}} " + " ".join(f"{head[r]:>6}" for r in RULES))
     for ref in sorted(result.references, key=lambda r: -total.get(r, -1.0)):
         print(f"{ref:<{width}} " + " ".join(f"{fmt(by_rule[r].get(ref)):>6}" for r in RULES))
-    t = result.target()
-    where = (f"{t.get('fraction'):g} x {t.get('reference')}'s nominal peak" if t.get("rule") == "optimum"
-             else "a fixed amplitude")
-    bars = ", ".join(f"{q}: {fmt(v)}" for q, v in (t.get("target_rad") or {}).items())
-    print(f"(target |q2| [rad] from each q2_0, {where}: {bars}; score: survived, reached the target and kept "
-          "task 1; swing, task1, alive: each part alone; rel, relsw: the earlier rule, against each reference's "
-          "own nominal peak)")
+    print(f"(target: {target_text(result.target())}; score: survived, reached the target and kept task 1; "
+          "swing, task1, alive: each part alone; rel, relsw: the earlier rule, against each reference's own nominal "
+          "peak)")

@@ -29,7 +29,7 @@ from typing import Any
 from workbench.analysis.metrics import EpisodeMetrics
 from workbench.errors import UsageError
 from workbench.io import atomic_path, check_output_dir, check_output_file, csv_table, model_digest, sanitise
-from workbench.results.sweep import COMPATIBLE_KEYS, SWEEP_FORMAT, RobustnessScores, check_format, load_scores
+from workbench.results.sweep import COMPATIBLE_KEYS, SWEEP_FORMAT, RobustnessScores, check_format, scores_from
 from workbench.scenario import Scenario
 
 OUTPUT_FILES = ("report.pdf", "metrics.json", "metrics.csv")
@@ -136,8 +136,9 @@ class SweepUnusable(ValueError):
     """A sweep result that cannot be read, or does not apply to the comparison (the message says why)."""
 
 
-def read_sweep_scores(path: str | Path, base: Scenario) -> dict[str, float]:
-    """``{reference: robustness score}`` of the sweep result at ``path``, where it applies to ``base``.
+def read_sweep(path: str | Path, base: Scenario) -> RobustnessScores:
+    """The scores of the sweep result at ``path`` (every rule's, per family, its target), where it applies to
+    ``base``; ``scores`` (the combined rule's) checked as numbers in [0, 1].
 
     :class:`SweepUnusable` (why, in words) where ``path`` is missing or a folder, is not a sweep
     result (``workbench sweep``'s ``sweep.json``), ran another horizon, shaping, limits, mode or
@@ -189,12 +190,13 @@ def read_sweep_scores(path: str | Path, base: Scenario) -> dict[str, float]:
             raise SweepUnusable(f"gives reference {str(ref)!r} the score {v!r}: a robustness score is a number "
                                 "in [0, 1]")
         out[str(ref)] = float(v)
-    return out
+    return replace(scores_from(data, str(path)), scores=out)
 
 
 def load_robustness(out: str | Path, base: Scenario, sweep: str | Path | None = None,
-                    warn: Callable[[str], None] | None = None) -> tuple[Path | None, dict[str, float] | None]:
-    """The sweep a comparison reads (:func:`sweep_source`) and its scores, where they apply to ``base``.
+                    warn: Callable[[str], None] | None = None) -> tuple[Path | None, RobustnessScores | None]:
+    """The sweep a comparison reads (:func:`sweep_source`) and its scores (:func:`read_sweep`), where they
+    apply to ``base``.
 
     An explicit ``sweep`` that cannot be used is refused (one-line :class:`~workbench.errors.UsageError`
     naming it and why, exit code 2).  One found by the implicit lookup (``$WORKBENCH_SWEEP``, or
@@ -206,7 +208,7 @@ def load_robustness(out: str | Path, base: Scenario, sweep: str | Path | None = 
     if origin == SWEEP_BESIDE_OUT and not path.exists():
         return None, None
     try:
-        return path, read_sweep_scores(path, base)
+        return path, read_sweep(path, base)
     except SweepUnusable as exc:
         if origin == SWEEP_GIVEN:
             raise UsageError(f"--sweep {str(path)!r} {exc}") from None
@@ -223,7 +225,8 @@ def robustness_scores(out: str | Path, base: Scenario, sweep: str | Path | None 
     ``None`` when there is no sweep result or the one found implicitly cannot be used (``warn``
     says why); an explicit ``sweep`` that cannot be used is a :class:`~workbench.errors.UsageError`.
     """
-    return load_robustness(out, base, sweep, warn)[1]
+    found = load_robustness(out, base, sweep, warn)[1]
+    return None if found is None else found.scores
 
 
 def for_controller(robustness: Mapping[str, float] | None, controller: str) -> dict[str, float] | None:
@@ -240,17 +243,12 @@ def for_controller(robustness: Mapping[str, float] | None, controller: str) -> d
     return {k[:-len(tail)]: v for k, v in robustness.items() if k.endswith(tail)}
 
 
-def sweep_for_controller(path: str | Path, controller: str) -> RobustnessScores | None:
-    """The sweep's scores per rule and family (:func:`~workbench.results.sweep.load_scores`) of the references
-    under ``controller``, by reference name (:func:`for_controller`); ``None`` where it cannot be read (a sweep
-    :func:`load_robustness` accepted: its scores still stand)."""
-    try:
-        s = load_scores(path)
-    except (OSError, ValueError):
-        return None
-    rules = {rule: for_controller(sc, controller) or {} for rule, sc in s.rules.items()}
-    families = {rule: for_controller(sc, controller) or {} for rule, sc in s.families.items()}  # type: ignore[arg-type]
-    return replace(s, scores=for_controller(s.scores, controller) or {}, rules=rules, families=families)
+def sweep_for_controller(sweep: RobustnessScores, controller: str) -> RobustnessScores:
+    """``sweep``'s scores (every rule's, per family) of the references under ``controller``, by reference
+    name (:func:`for_controller`)."""
+    rules = {rule: for_controller(sc, controller) or {} for rule, sc in sweep.rules.items()}
+    families = {rule: for_controller(sc, controller) or {} for rule, sc in sweep.families.items()}  # type: ignore[arg-type]
+    return replace(sweep, scores=for_controller(sweep.scores, controller) or {}, rules=rules, families=families)
 
 
 def with_robustness(records: list[dict[str, Any]], robustness: Mapping[str, float] | None) -> list[dict[str, Any]]:

@@ -26,7 +26,6 @@ from workbench.compare.outputs import (
     WORK_DIR,
     OutputError,
     check_outputs,
-    for_controller,
     load_robustness,
     metrics_csv,
     os_reason,
@@ -145,8 +144,9 @@ def compare(config: CompareConfig, out: str | Path = "reports", json_path: str |
     if config.references_given:
         for spec in config.references:  # names, files and modules that do not exist: before the lock and the pool
             check_resolvable(spec)
-    sweep_file, robustness = load_robustness(out, config.base, sweep, warn)
-    robustness = for_controller(robustness, config.base.controller)
+    sweep_file, found = load_robustness(out, config.base, sweep, warn)
+    sweep_scores = None if found is None else sweep_for_controller(found, config.base.controller)
+    robustness = None if sweep_scores is None else sweep_scores.scores
     if json_file is not None and sweep_file is not None and same_file(json_file, sweep_file):
         raise UsageError(f"--json {str(json_path)!r} is the sweep result this comparison reads: writing it would "
                          "destroy the sweep; give another path")
@@ -156,9 +156,7 @@ def compare(config: CompareConfig, out: str | Path = "reports", json_path: str |
         try:
             with staging_folder(out) as staging:
                 result = run(config, staging)
-                result.robustness = robustness
-                if robustness is not None and sweep_file is not None:
-                    result.sweep = sweep_for_controller(sweep_file, config.base.controller)
+                result.robustness, result.sweep = robustness, sweep_scores
                 if not result.any_result:  # nothing to show: the previous outputs stay as they were
                     result.written = False
                     return result

@@ -53,7 +53,7 @@ def page_families(result: CompareResult) -> list[PageFamily]:
     fams = [PageFamily(("Swing-up comparison",), lambda: [title_page(result)], 0.1),
             PageFamily(("Comparison table",) * table_page_count(result), lambda: table_pages(result), 0.4),
             PageFamily(("Headline: amplitude, task-1 error, thrust",), lambda: [bars_page(result)], 0.2)]
-    if result.sweep is not None and result.sweep.families:
+    if result.robustness and result.sweep is not None:  # a sweep that scored this comparison's references
         fams.insert(2, PageFamily((FAMILY_TITLE,), lambda: [sweep_family_page(result)], 0.1))
     fams += [PageFamily((f"Overlays, q2(0) = {fmt_q2(q)} rad",), partial(lambda q: [overlay_page(result, q)], q),
                         0.5 * per_ref) for q in result.config.q2_0]

@@ -12,15 +12,17 @@ from workbench.report.format import fmt, new_page
 FAMILY_TITLE = "Robustness per family (sweep)"
 
 
-def target_text(target: dict) -> str:
-    """The shared target in words (``settings["target"]`` of a sweep)."""
+def target_text(target: dict, short: bool = False) -> str:
+    """The shared target in words (``settings["target"]`` of a sweep); ``short``: without its values."""
     if target.get("rule") == "optimum":
+        if short:
+            return f"{target.get('fraction'):g} x {target.get('reference')}'s nominal peak |q2| from the same q2(0)"
         bars = ", ".join(f"{fmt(v)} rad from {q}" for q, v in (target.get("target_rad") or {}).items())
         return (f"{target.get('fraction'):g} x the nominal peak |q2| of the optimum ({target.get('reference')}) from "
                 f"the same initial angle: {bars}")
     if target.get("rule") == "fixed":
-        vals = sorted({fmt(v) for v in (target.get("target_rad") or {}).values()})
-        return f"a fixed peak |q2| of {', '.join(vals)} rad from every initial angle"
+        vals = ", ".join(sorted({fmt(v) for v in (target.get("target_rad") or {}).values()}))
+        return f"a fixed |q2| of {vals} rad" if short else f"a fixed peak |q2| of {vals} rad from every initial angle"
     return "the shared target"
 
 

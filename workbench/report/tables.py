@@ -17,6 +17,7 @@ from matplotlib.patches import Rectangle
 
 from workbench.paper import PAPER_AMPLITUDE
 from workbench.report.format import MONO, chunks, fmt, fmt_q2, new_page, reason_text, status_colour, thrust_basis
+from workbench.report.sweep_scores import target_text
 
 if TYPE_CHECKING:
     from workbench.analysis.metrics import EpisodeMetrics
@@ -173,13 +174,7 @@ def sweep_note(result: CompareResult) -> str:
     if not getattr(result, "robustness", None):
         return ""
     sweep = getattr(result, "sweep", None)
-    t = sweep.target if sweep is not None else {}
-    if t.get("rule") == "optimum":
-        bar = f"{t.get('fraction'):g} x {t.get('reference')}'s nominal peak |q2| from the same q2(0)"
-    elif t.get("rule") == "fixed":
-        bar = "a fixed |q2| of " + ", ".join(sorted({fmt(v) for v in (t.get("target_rad") or {}).values()})) + " rad"
-    else:
-        bar = "the shared target"
+    bar = target_text(sweep.target if sweep is not None else {}, short=True)
     return (f"sweep columns: one target for all ({bar}); swing: share of perturbed episodes that reached it; "
             "all: also kept task 1, no divergence")
 

@@ -126,15 +126,14 @@ def checks(metrics: Mapping[str, Any], target_rad: float | None, nominal_peak: f
     ``target_rad``: the shared target from the episode's initial angle; ``nominal_peak``: the same
     reference's nominal peak from that angle (for the relative rules, ``fraction`` x it).
     """
-    alive, _ = survived(metrics)
-    swing, _ = reached(metrics, target_rad, "the target")
-    task1, _ = task1_kept(metrics, goals)
+    parts = (survived(metrics), reached(metrics, target_rad, "the target"), task1_kept(metrics, goals))
+    (alive, _), (swing, _), (task1, _) = parts
     nominal = _num(nominal_peak)
     relative, _ = reached(metrics, fraction * nominal if math.isfinite(nominal) else None,
                           f"{fraction:g} x its nominal")
     verdicts = {"combined": alive and swing and task1, "swing": alive and swing, "task1": alive and task1,
                 "survival": alive, "relative": alive and relative and task1, "relative_swing": alive and relative}
-    return verdicts, judge(metrics, target_rad, goals)[1]
+    return verdicts, next((why for ok, why in parts if not ok), "")  # judge's why: the first check that failed
 
 
 # ---------------------------------------------------------------------------------------- rows
@@ -351,17 +350,17 @@ class SweepResult:
         reads); ``rule_scores``: every rule's; ``family_scores``: ``{rule: {reference: {family:
         score}}}``; ``success``: the ``combined`` rule's success ratio per family and level.
         """
-        ratios, _, total = self.scores()
+        by_rule = {rule: scores(self.rows, rule) for rule in RULES}  # (ratios, per family, total) each
         return {
             "format": SWEEP_FORMAT,
             "settings": self.settings,
             "families": [f.to_dict() for f in self.families],
             "references": list(self.references),
             "skipped_references": dict(self.skipped),
-            "scores": total,
-            "rule_scores": self.rule_scores(),
-            "family_scores": {rule: scores(self.rows, rule)[1] for rule in RULES},
-            "success": ratios,
+            "scores": by_rule["combined"][2],
+            "rule_scores": {rule: sc[2] for rule, sc in by_rule.items()},
+            "family_scores": {rule: sc[1] for rule, sc in by_rule.items()},
+            "success": by_rule["combined"][0],
             "not_ok": self.not_ok(),
             "episodes": [r.to_dict() for r in self.rows],
             "wall_s": self.wall_s,
@@ -409,6 +408,20 @@ class RobustnessScores:
         return all(self.base.get(k) == base.get(k) for k in COMPATIBLE_KEYS if k in self.base and k in base)
 
 
+def scores_from(data: Mapping[str, Any], path: str) -> RobustnessScores:
+    """The scores of a parsed ``sweep.json`` (``data``, read from ``path``), numbers as floats (``None``: NaN)."""
+    settings = data.get("settings") or {}
+    return RobustnessScores(path=path, scores={str(k): _num(v) for k, v in (data.get("scores") or {}).items()},
+                            base=dict(settings.get("base_scenario") or {}),
+                            success_fraction=_num(settings.get("success_fraction")),
+                            rules={str(r): {str(k): _num(v) for k, v in sc.items()}
+                                   for r, sc in (data.get("rule_scores") or {}).items()},
+                            families={str(r): {str(k): {str(f): _num(x) for f, x in fam.items()}
+                                               for k, fam in sc.items()}
+                                      for r, sc in (data.get("family_scores") or {}).items()},
+                            target=dict(settings.get("target") or {}))
+
+
 def load_scores(path: str | Path) -> RobustnessScores:
     """The robustness scores of the sweep result at ``path``; ``ValueError``/``OSError`` if it cannot be read."""
     path = Path(path)
@@ -419,13 +432,4 @@ def load_scores(path: str | Path) -> RobustnessScores:
         check_format(data.get("format"))
     except ValueError as exc:
         raise ValueError(f"{path} {exc}") from None
-    settings = data.get("settings") or {}
-    return RobustnessScores(path=str(path), scores={str(k): _num(v) for k, v in (data.get("scores") or {}).items()},
-                            base=dict(settings.get("base_scenario") or {}),
-                            success_fraction=_num(settings.get("success_fraction")),
-                            rules={str(r): {str(k): _num(v) for k, v in sc.items()}
-                                   for r, sc in (data.get("rule_scores") or {}).items()},
-                            families={str(r): {str(k): {str(f): _num(x) for f, x in fam.items()}
-                                               for k, fam in sc.items()}
-                                      for r, sc in (data.get("family_scores") or {}).items()},
-                            target=dict(settings.get("target") or {}))
+    return scores_from(data, str(path))

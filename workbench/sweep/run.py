@@ -333,9 +333,8 @@ def assign_keys(episodes: list[PlannedEpisode], warn: Callable[[str], None], exp
         e.key, e.cacheable = keys[memo]
     target_only = {e.reference.name for e in episodes if e.reference.target_only}
     for name, error in broken.items():
-        if name in target_only:
-            raise UsageError(f"the target is a fraction of {name}'s nominal peak, and {name} cannot start its "
-                             f"nominal episode: {error}; give --target-rad RAD (a fixed amplitude) instead")
+        if name in target_only:  # not the user's: prepare refuses the target it cannot set
+            continue
         if explicit:
             raise UsageError(f"--reference {name}: cannot start its nominal episode: {error}")
         warn(f"skipping reference {name}: {error}")
@@ -621,7 +620,7 @@ def prepare(config: SweepConfig, cache: ResultCache, warn: Callable[[str], None]
         episodes = plan(config, refs + extra)
         episodes, broken = assign_keys(episodes, warn, explicit=config.references is not None, host=host,
                                        limit_s=config.episode_limit_s)
-    if target is not None and target.name in broken:  # swept, but skipped: no nominal peak to set the target
+    if target is not None and target.name in broken:  # no nominal peak to set the target from
         raise UsageError(f"the target is a fraction of {target.name}'s nominal peak, and {target.name} cannot start "
                          f"its nominal episode: {broken[target.name]}; give --target-rad RAD (a fixed amplitude) "
                          "instead")
