@@ -50,6 +50,7 @@ nav:
       - The energy law: energy_law.md
       - Reference shaping: shaping.md
       - Trajopt tracked by LQR: trajopt_lqr.md
+      - MPC: mpc.md
       - Observer and estimator: observer.md
       - The compiled controller: compiled_controller.md
   - API:

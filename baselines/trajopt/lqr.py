@@ -49,11 +49,11 @@ import casadi as ca
 import mujoco
 import numpy as np
 
+from baselines.trajopt.command import ElbowCommand
 from baselines.trajopt.ocp import NU, NX, OCPSettings, PlanarSwing, Solution
 from baselines.trajopt.reference import TrajOpt
 from workbench.paths import default_model_path
 from workbench.plant.model import Q2, Q5, Q7
-from workbench.references.shaping import braking_speed
 from workbench.scenario import Scenario
 
 
@@ -243,9 +243,7 @@ class TrajOptLQR(TrajOpt):
         self.weights = LQRWeights(q2_rad, p2_rad_s, elbow_rad, elbow_rate_rad_s, accel_rad_s2, terminal_factor)
         self.design: TrackingDesign | None = None
         self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
-        self._dt = 1e-3  # the plant's timestep (reset reads it from the MJCF)
-        self._limits = (-1.0, 1.0, 1.2, 10.0)  # ref_min, ref_max, rate, a_max of the shaping
-        self._cmd: tuple[float, float, float, float, float, float] | None = None  # r5, r7, v5, v7, a5, a7
+        self._cmd = ElbowCommand()  # the integrated command (the shaper's motion)
         self._node = -1  # the interval whose feedback is held
         self._plan = (0.0, 0.0)  # its acceleration, eq. (3), before the step's bounds
         self._swing: PlanarSwing | None = None  # the reduced model measure() reads (reset sets it)
@@ -262,11 +260,7 @@ class TrajOptLQR(TrajOpt):
         assert self.solution is not None
         self.design = design(self.solution, self.settings, self.weights)
         self._swing = planar_swing()  # the sensed swing's model, looked up once (measure runs at 50 Hz)
-        self._dt = float(self._swing.model.opt.timestep)
-        accel = float(scenario.accel_limit)
-        self._limits = (float(scenario.ref_min), float(scenario.ref_max), float(scenario.rate_limit),
-                        accel if math.isfinite(accel) else self.settings.accel_limit)
-        self._cmd = None
+        self._cmd.reset(scenario, float(self._swing.model.opt.timestep), self.settings.accel_limit)
         self._node = -1
         self._plan = (0.0, 0.0)
         self.log = []
@@ -292,42 +286,19 @@ class TrajOptLQR(TrajOpt):
         self.log.append((k * dsg.h, dx, da))
         return float(dsg.U[k, 0] + da[0]), float(dsg.U[k, 1] + da[1])
 
-    def _bounded(self, r: float, v: float, a: float) -> float:
-        """``docs/shaping.md`` step 5: the next velocity within the rate and the braking speeds towards both
-        position bounds, and ``|a| <= a_max``."""
-        lo, hi, rate, amax = self._limits
-        dt = self._dt
-        v_hi = min(rate, braking_speed(hi - r, amax, dt))
-        v_lo = -min(rate, braking_speed(r - lo, amax, dt))
-        a = min(max(a, (v_lo - v) / dt), (v_hi - v) / dt)
-        return min(max(a, -amax), amax)
-
     def __call__(self, t: float, q: np.ndarray, qdot: np.ndarray) -> dict[str, tuple[float, float]]:
         dsg = self.design
         if dsg is None:
             raise RuntimeError("TrajOptLQR.reset(scenario) must be called before the first sample")
-        lo, hi, _, _ = self._limits
-        dt = self._dt
-        if self._cmd is None:  # the shaper's start: the elbows where they are, at rest
-            r5, r7 = (min(max(float(q[i]), lo), hi) for i in (Q5, Q7))
-            v5 = v7 = 0.0
-        else:  # the shaper's prediction, operation for operation (so that it finds the sample on it)
-            r5, r7, v5, v7, a5, a7 = self._cmd
-            r5, v5 = r5 + v5 * dt + 0.5 * a5 * dt * dt, v5 + a5 * dt
-            r7, v7 = r7 + v7 * dt + 0.5 * a7 * dt * dt, v7 + a7 * dt
-            r5, v5 = (hi, min(v5, 0.0)) if r5 > hi else (lo, max(v5, 0.0)) if r5 < lo else (r5, v5)
-            r7, v7 = (hi, min(v7, 0.0)) if r7 > hi else (lo, max(v7, 0.0)) if r7 < lo else (r7, v7)
+        r5, r7, v5, v7 = pred = self._cmd.predict(q)
         # the node whose interval holds t (as Solution.sample selects it)
         k = int(math.floor(t / dsg.h + 1e-9))
         if k != self._node:
             self._node = k
             self._plan = self._feedback(k, q, qdot, r5, r7, v5, v7)
         if k >= len(dsg.U):  # past the horizon: brake to rest
-            a5, a7 = self._bounded(r5, v5, -v5 / dt), self._bounded(r7, v7, -v7 / dt)
-        else:
-            a5, a7 = self._bounded(r5, v5, self._plan[0]), self._bounded(r7, v7, self._plan[1])
-        self._cmd = (r5, r7, v5, v7, a5, a7)
-        return {"q": (r5, r7), "qd": (v5, v7), "qdd": (a5, a7)}
+            return self._cmd.step(pred, None, None)
+        return self._cmd.step(pred, self._plan[0], self._plan[1])
 
 
 __all__ = ["TrajOptLQR", "LQRWeights", "TrackingDesign", "design", "linearise", "tv_lqr", "frozen_gain",

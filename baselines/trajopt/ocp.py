@@ -188,6 +188,7 @@ class PlanarSwing:
         self.p2dot = ca.Function("p2dot", [r, rd], [-dV_dq2(q)])
         self.dyn = ca.Function("dyn", [r, rd, a], [tau, qdd2, ca.solve(Ju.T, tau[0:3])],
                                ["r", "rd", "a"], ["tau", "qdd2", "u_p"])
+        self.V = ca.Function("V", [r], [cm.potential_energy(q, fr)])  # potential energy (mj_energyPos)
         self.full_q = ca.Function("full_q", [r], [q])
         self.full_qd = ca.Function("full_qd", [rd], [qd])
 

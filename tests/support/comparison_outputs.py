@@ -46,7 +46,7 @@ CORE_SCHEMA = {
                "tau_z_peak_Nm": None, "impulse_Ns": None},
     "limits": {"torque_peak_ratio": None, "speed_peak_ratio": None, "saturated_fraction": None,
                "wrench_saturated_fraction": None, "any_saturated_fraction": None},
-    "wall_s": None, "real_time_factor": None, "controller": None,
+    "wall_s": None, "real_time_factor": None, "controller": None, "reference_stats": None,
 }
 
 

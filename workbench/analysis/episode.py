@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import copy
 import inspect
+import json
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +70,21 @@ def construction_failure(exc: BaseException, spec: str, name: str) -> str:
     return reference_failure(exc, cls, name, "its constructor")
 
 
+def reference_stats(ref: Any) -> dict[str, Any] | None:
+    """What a reference reports of its episode: its ``episode_stats()`` (a mapping of JSON values), or ``None``.
+
+    A reference without one, or whose ``episode_stats`` raises or returns something else, reports nothing
+    (the episode's numbers do not depend on it)."""
+    stats = getattr(ref, "episode_stats", None)
+    if not callable(stats):
+        return None
+    try:
+        value = stats()
+        return json.loads(json.dumps(dict(value), allow_nan=True))
+    except Exception:  # a reference's own record: never a reason to lose its episode
+        return None
+
+
 def measure(spec: str, name: str, scenario: Scenario, made: dict[str, Any] | None = None,
             trace_path: str | Path | None = None, full_trace: bool = False,
             progress: Callable[[float], None] | None = None) -> tuple[EpisodeMetrics, bool]:
@@ -92,6 +109,7 @@ def measure(spec: str, name: str, scenario: Scenario, made: dict[str, Any] | Non
         if not len(trace.t):  # it ended before its first step (the reference raised at once): no numbers
             return EpisodeMetrics.failed(name, scenario, trace.status, trace.reason, PAPER_AMPLITUDE), False
         metrics = episode_metrics(trace, scenario, name, episode.plant.dt, amplitude=PAPER_AMPLITUDE)
+        metrics = replace(metrics, reference_stats=reference_stats(ref))
         if trace_path is not None:
             trace.save(trace_path, compact=not full_trace)
         return metrics, True

@@ -128,6 +128,9 @@ class EpisodeMetrics:
     wall_s: float
     real_time_factor: float
     controller: str = "nominal"  # the whole-body controller's variant (workbench.control.factory)
+    #: what the reference reported of its episode (its optional ``episode_stats()``: e.g. an MPC's solves,
+    #: their time and failures); ``None`` for a reference that reports nothing
+    reference_stats: dict[str, Any] | None = None
     time_to_reach: TimeToReach | None = None
     optimality_gap: float | None = None  # peak |q2| / the optimum's on the same scenario
     reference_spec: str | None = None  # what the user passed
@@ -168,8 +171,15 @@ class EpisodeMetrics:
         return out
 
     def flat(self) -> dict[str, Any]:
-        """The CSV row: :meth:`to_dict` with nested keys joined by dots (``task1.y_e_max_mm``)."""
-        return flatten(self.to_dict())
+        """The CSV row: :meth:`to_dict` with nested keys joined by dots (``task1.y_e_max_mm``); of
+        ``reference_stats`` only the numbers (its records, such as predicted swings, stay in the JSON)."""
+        out = self.to_dict()
+        stats = out.pop("reference_stats", None)
+        row = flatten(out)
+        for key, value in (stats or {}).items():
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                row[f"reference_stats.{key}"] = value
+        return row
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EpisodeMetrics:

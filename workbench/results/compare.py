@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from workbench.results.sweep import RobustnessScores
     from workbench.sim.trace import Trace
 
-DEFAULT_REFERENCES = ("sac", "sac-paper", "sac-dr", "energy", "trajopt", "trajopt-lqr")
+DEFAULT_REFERENCES = ("mpc", "sac", "sac-paper", "sac-dr", "energy", "trajopt", "trajopt-lqr")
 
 
 def default_jobs() -> int:

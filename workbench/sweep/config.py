@@ -18,7 +18,7 @@ from workbench.sweep.families import FAMILIES, Level, get_family
 from workbench.timeouts import default_episode_timeout
 
 #: the shipped references a sweep runs by default (those the registry cannot construct are skipped with a warning)
-DEFAULT_REFERENCES = ("sac", "energy", "trajopt", "trajopt-lqr", "sac-paper", "sac-dr")
+DEFAULT_REFERENCES = ("mpc", "sac", "energy", "trajopt", "trajopt-lqr", "sac-paper", "sac-dr")
 #: the optimum whose nominal peaks set the shared target where the sweep does not run one (``is_optimum``)
 DEFAULT_OPTIMUM = "trajopt"
 #: seeds of the random families by default (a deterministic family runs the first one only)
