@@ -261,6 +261,7 @@ class MPC:
     """Nonlinear MPC of the swing (module docstring); options: the fields of :class:`MPCSettings`."""
 
     name = "mpc"
+    label = "nonlinear MPC: IPOPT every 0.2 s over 2 s, the swing's energy, then |q2(T)|"
 
     def __init__(self, horizon_s: float = MPCSettings.horizon_s, interval_s: float = MPCSettings.interval_s,
                  period_s: float = MPCSettings.period_s, substeps: int = MPCSettings.substeps,

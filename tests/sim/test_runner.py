@@ -16,7 +16,7 @@ from workbench.sim.closed_loop import DIVERGENCE_SPEED
 from workbench.sim.runner import Episode
 
 METRIC_KEYS = {"reference", "scenario", "status", "reason", "peak_q2_rad", "q2_at_end_rad", "energy_gain_J",
-               "task1", "thrust", "limits", "wall_s", "real_time_factor", "controller"}
+               "task1", "thrust", "limits", "wall_s", "real_time_factor", "controller", "reference_stats"}
 
 
 def test_hold_keeps_task1(episode: Episode) -> None:
