@@ -27,7 +27,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from baselines.trajopt.ocp import NU, NX, PlanarSwing
+from baselines.trajopt.ocp import NU, NX, PlanarSwing, interval_step
 
 #: the integer combinations ``n = (n2, n5, n7)`` of (C1), one of each ``+-n`` pair
 ANGLES: tuple[tuple[int, int, int], ...] = tuple(
@@ -94,6 +94,10 @@ class CompactSwing:
         row = self.row(r)
         return (p2 - row[1] * qd57[0] - row[2] * qd57[1]) / row[0]
 
+    def p2dot(self, r: Any, rd: Any) -> Any:
+        """``dp2/dt = -g2(r)`` (as :attr:`PlanarSwing.p2dot`; ``rd`` does not enter)."""
+        return -self.g2(r)
+
     def swing_energy(self, q2: Any, p2: Any) -> Any:
         """The swing's energy with the elbows at home: ``V(q2, 0, 0) - V(0) + p2^2 / (2 M[q2,:] B[:,0])`` [J].
 
@@ -140,23 +144,7 @@ class CompactSwing:
         """``(x, u) -> x1``: one interval of :meth:`PlanarSwing.interval_function` (RK4 on the swing,
         exact elbows) on (C1); ``x = (q2, p2/m22, q5, q7, qd5, qd7)``, ``u = (qdd5, qdd7) / a_max``."""
         x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-        a = a_max * u
-        m22 = self.m22_home
-
-        def rhs(xx: Any) -> Any:
-            r = ca.vertcat(xx[0], xx[2], xx[3])
-            qd2 = self.qd2(r, m22 * xx[1], xx[4:6])
-            return ca.vertcat(qd2, -self.g2(r) / m22, xx[4], xx[5], a[0], a[1])
-
-        xs, dt = x, h / substeps
-        for _ in range(substeps):
-            k1 = rhs(xs)
-            k2 = rhs(xs + dt / 2 * k1)
-            k3 = rhs(xs + dt / 2 * k2)
-            k4 = rhs(xs + dt * k3)
-            xs = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        x1 = ca.vertcat(xs[0], xs[1], x[2] + h * x[4] + 0.5 * h * h * a[0], x[3] + h * x[5] + 0.5 * h * h * a[1],
-                        x[4] + h * a[0], x[5] + h * a[1])
+        x1 = interval_step(self, x, a_max * u, h, substeps)
         return ca.Function("interval_c1", [x, u], [x1], ["x0", "u"], ["x1"])
 
     def joint_speeds(self, x: Any) -> Any:

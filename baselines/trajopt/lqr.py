@@ -50,10 +50,10 @@ import mujoco
 import numpy as np
 
 from baselines.trajopt.command import ElbowCommand
-from baselines.trajopt.ocp import NU, NX, OCPSettings, PlanarSwing, Solution
+from baselines.trajopt.ocp import NU, NX, OCPSettings, PlanarSwing, Solution, measured_momentum
 from baselines.trajopt.reference import TrajOpt
 from workbench.paths import default_model_path
-from workbench.plant.model import Q2, Q5, Q7
+from workbench.plant.model import Q2
 from workbench.scenario import Scenario
 
 
@@ -269,9 +269,7 @@ class TrajOptLQR(TrajOpt):
     def measure(self, q: np.ndarray, qdot: np.ndarray) -> tuple[float, float]:
         """``(q2, p2 / m22)`` from the sensed state: ``p2 = M[q2,:] B (qd2, qd5, qd7)``, the reduced nominal model."""
         assert self.design is not None and self._swing is not None
-        row = np.array(self._swing.row(ca.DM([q[Q2], q[Q5], q[Q7]]))).ravel()
-        p2 = row[0] * qdot[Q2] + row[1] * qdot[Q5] + row[2] * qdot[Q7]
-        return float(q[Q2]), float(p2) / self.design.m22
+        return float(q[Q2]), measured_momentum(self._swing.row, q, qdot) / self.design.m22
 
     def _feedback(self, k: int, q: np.ndarray, qdot: np.ndarray, r5: float, r7: float, v5: float,
                   v7: float) -> tuple[float, float]:

@@ -50,13 +50,15 @@ import numpy as np
 from baselines.trajopt.command import ElbowCommand
 from baselines.trajopt.compact import CompactSwing
 from baselines.trajopt.lqr import planar_swing
-from baselines.trajopt.ocp import NU, NX
+from baselines.trajopt.ocp import NU, NX, measured_momentum
 from workbench.paths import default_model_path
-from workbench.plant.model import ARM, KINOVA_SPEED_LIMIT, Q2, Q5, Q7
+from workbench.plant.model import ARM, KINOVA_SPEED_LIMIT, Q2
 from workbench.scenario import Scenario
 
 TERMINALS = ("energy", "home")
 SOLVERS = ("ipopt", "ipopt-lbfgs")
+#: the one-off solves that choose the final swing's sign get this many times the iterations and budget
+FINAL_FACTOR = 4
 #: the largest constraint violation of an unconverged iterate that is still used as a plan
 FEASIBLE = 1e-6
 #: the instants (fractions of the episode) whose predicted swing :meth:`MPC.episode_stats` keeps
@@ -151,8 +153,9 @@ class RecedingHorizon:
             opts["ipopt.hessian_approximation"] = "limited-memory"
         self.solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
         # the one-off choice of the final swing's sign: from a guess planned for energy, so more iterations
-        self.final_solver = ca.nlpsol("mpc_final", "ipopt", nlp, {**opts, "ipopt.max_iter": 4 * int(st.max_iter),
-                                                                  "ipopt.max_wall_time": 4 * st.budget_s})
+        self.final_solver = ca.nlpsol("mpc_final", "ipopt", nlp, {**opts,
+                                                                  "ipopt.max_iter": FINAL_FACTOR * int(st.max_iter),
+                                                                  "ipopt.max_wall_time": FINAL_FACTOR * st.budget_s})
         d = a_max * h * h / 8.0  # the elbows stay inside the bounds between nodes too (as trajopt)
         v = st.rate_margin * rate
         lbX = np.tile([-np.inf, -np.inf, lo + d, lo + d, -v, -v], (H + 1, 1))
@@ -307,9 +310,7 @@ class MPC:
         """The problem's state from the sensed swing (nominal model) and the command's elbows."""
         assert self._problem is not None
         cs = self._problem.compact
-        row = np.array(cs.row(ca.DM([q[Q2], q[Q5], q[Q7]]))).ravel()
-        p2 = row[0] * qdot[Q2] + row[1] * qdot[Q5] + row[2] * qdot[Q7]
-        return np.array([float(q[Q2]), float(p2) / cs.m22_home, r5, r7, v5, v7])
+        return np.array([float(q[Q2]), measured_momentum(cs.row, q, qdot) / cs.m22_home, r5, r7, v5, v7])
 
     # ------------------------------------------------------------------ one solve
     def _solve(self, k: int, x0: np.ndarray) -> None:
@@ -338,7 +339,7 @@ class MPC:
             wall = time.perf_counter() - t0
             self._solve_s.append(wall)
             self._iterations.append(int(stats.get("iter_count", -1)))
-            late = wall > st.budget_s * (4 if len(signs) > 1 else 1) \
+            late = wall > st.budget_s * (FINAL_FACTOR if len(signs) > 1 else 1) \
                 or stats.get("return_status") == "Maximum_WallTime_Exceeded"
             if late:
                 self._over_budget += 1

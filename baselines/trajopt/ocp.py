@@ -216,25 +216,7 @@ class PlanarSwing:
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
         a = a_max * u
-        m22 = self.m22_home
-
-        def rhs(xx: Any) -> Any:
-            r = ca.vertcat(xx[0], xx[2], xx[3])
-            qd2 = self.qd2(r, m22 * xx[1], xx[4:6])
-            rd = ca.vertcat(qd2, xx[4], xx[5])
-            return ca.vertcat(qd2, self.p2dot(r, rd) / m22, xx[4], xx[5], a[0], a[1])
-
-        xs = x
-        dt = h / settings.substeps
-        for _ in range(settings.substeps):
-            k1 = rhs(xs)
-            k2 = rhs(xs + dt / 2 * k1)
-            k3 = rhs(xs + dt / 2 * k2)
-            k4 = rhs(xs + dt * k3)
-            xs = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        # exact elbow kinematics (piecewise-constant acceleration)
-        x1 = ca.vertcat(xs[0], xs[1], x[2] + h * x[4] + 0.5 * h * h * a[0], x[3] + h * x[5] + 0.5 * h * h * a[1],
-                        x[4] + h * a[0], x[5] + h * a[1])
+        x1 = interval_step(self, x, a, h, settings.substeps)
         path = ca.vertcat(self.path_terms(x, a), self.path_terms(x1, a))
         return ca.Function("interval", [x, u], [x1, path], ["x0", "u"], ["x1", "path"])
 
@@ -259,6 +241,36 @@ class PlanarSwing:
         return {"state": ca.Function("state", [x, a], [self.full_q(r), self.full_qd(rd), self.full_qd(rdd)]),
                 "tau": ca.Function("tau", [x, a], [tau]),
                 "u_p": ca.Function("u_p", [x, a], [u_p])}
+
+
+def interval_step(swing: Any, x: Any, a: Any, h: float, substeps: int) -> Any:
+    """The state after one interval ``h`` from ``x`` under elbow accelerations ``a`` (held): RK4 with
+    ``substeps`` steps for the swing, from ``swing.qd2(r, p2, qd57)`` and ``swing.p2dot(r, rd)`` (a
+    :class:`PlanarSwing` or its closed form), and the exact elbow kinematics of a constant acceleration."""
+    m22 = swing.m22_home
+
+    def rhs(xx: Any) -> Any:
+        r = ca.vertcat(xx[0], xx[2], xx[3])
+        qd2 = swing.qd2(r, m22 * xx[1], xx[4:6])
+        rd = ca.vertcat(qd2, xx[4], xx[5])
+        return ca.vertcat(qd2, swing.p2dot(r, rd) / m22, xx[4], xx[5], a[0], a[1])
+
+    xs, dt = x, h / substeps
+    for _ in range(substeps):
+        k1 = rhs(xs)
+        k2 = rhs(xs + dt / 2 * k1)
+        k3 = rhs(xs + dt / 2 * k2)
+        k4 = rhs(xs + dt * k3)
+        xs = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.vertcat(xs[0], xs[1], x[2] + h * x[4] + 0.5 * h * h * a[0], x[3] + h * x[5] + 0.5 * h * h * a[1],
+                      x[4] + h * a[0], x[5] + h * a[1])
+
+
+def measured_momentum(row: ca.Function, q: np.ndarray, qdot: np.ndarray) -> float:
+    """The swing's momentum ``p2 = M[q2,:] B (qd2, qd5, qd7)`` from a sensed state, ``row`` the reduced model's
+    ``M[q2,:] B`` (:attr:`PlanarSwing.row` or its closed form)."""
+    r = np.array(row(ca.DM([q[Q2], q[Q5], q[Q7]]))).ravel()
+    return float(r[0] * qdot[Q2] + r[1] * qdot[Q5] + r[2] * qdot[Q7])
 
 
 # ====================================================================== the problem
@@ -736,4 +748,5 @@ def nearest_cached(scenario: Scenario, settings: OCPSettings, sign: float, cache
 
 
 __all__ = ["TrajOptCacheMissing", "TrajOptCacheCorrupt", "SwingUpOCP", "OCPSettings", "PlanarSwing", "Solution",
-           "cache_path", "problem_key", "default_cache_dir", "nearest_cached", "Q5", "Q7"]
+           "cache_path", "problem_key", "default_cache_dir", "nearest_cached", "interval_step", "measured_momentum",
+           "Q5", "Q7"]
