@@ -42,7 +42,8 @@ def _value(x: object) -> str:
     return str(x)
 
 
-def optimize_command(scenario: Scenario, cache_dir: str | os.PathLike | None = None) -> tuple[str, list[str]]:
+def optimize_command(scenario: Scenario, cache_dir: str | os.PathLike | None = None,
+                     rate_margin: float | None = None) -> tuple[str, list[str]]:
     """The `workbench optimize` command line that computes ``scenario``'s solution, and the TOML lines
     (``key = value``) of the values it has no flag for (then the command names ``--config FILE.toml``).
 
@@ -64,6 +65,10 @@ def optimize_command(scenario: Scenario, cache_dir: str | os.PathLike | None = N
             toml.append(f"{key} = {_value(value)}")
     if toml:
         parts += ["--config", "FILE.toml"]
+    from baselines.trajopt.ocp import OCPSettings
+
+    if rate_margin is not None and rate_margin != OCPSettings.rate_margin:
+        parts += ["--rate-margin", _value(float(rate_margin))]
     if cache_dir is not None:
         parts += ["--cache-dir", str(cache_dir)]
     return " ".join(shlex.quote(p) for p in parts), toml
@@ -81,6 +86,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="where solutions are written (default models/trajopt, or $WORKBENCH_TRAJOPT_DIR)")
     p.add_argument("--cold", action="store_true",
                    help="start every solve from the pumping-law guess, not from the nearest cached solution")
+    p.add_argument("--rate-margin", type=float, metavar="F", default=None,
+                   help="the fraction of the rate limit the plan may use, in (0, 1] (default 0.999; a plan with "
+                   "room for trajopt-lqr to add energy: e.g. 0.9, then --ref-opt rate_margin=0.9)")
     p.add_argument("--verbose", action="store_true", help="show IPOPT's iteration log")
     p.set_defaults(func=run)
 
@@ -94,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as exc:  # pragma: no cover - baselines is part of this package
         raise UsageError(f"the trajopt baseline cannot be imported: {exc}") from None
 
+    if args.rate_margin is not None and not 0.0 < args.rate_margin <= 1.0:
+        raise UsageError(f"--rate-margin {args.rate_margin:g}: allowed range is (0, 1]")
     q2_list = args.q2_0 if args.q2_0 else (list(DEFAULT_Q2_0) if args.config is None else [None])
     base = scenario_from_args(args)
     limits_list = [args.limits] if args.limits else ([base.limits] if args.config else list(DEFAULT_LIMITS))
@@ -103,10 +113,11 @@ def run(args: argparse.Namespace) -> int:
             for q2 in q2_list for lim in limits_list]
     failures = 0
     for i, sc in enumerate(jobs, 1):
-        settings = OCPSettings.for_scenario(sc)
+        settings = OCPSettings.for_scenario(sc, args.rate_margin)
         path = cache_path(sc, settings, args.cache_dir)
         head = (f"[{i}/{len(jobs)}] q2_0 = {sc.q2_0:+.3f} rad, limits {sc.limits}, {sc.duration_s:g} s, "
-                f"refs [{sc.ref_min:g}, {sc.ref_max:g}] rad, rate {sc.rate_limit:g} rad/s")
+                f"refs [{sc.ref_min:g}, {sc.ref_max:g}] rad, rate {sc.rate_limit:g} rad/s"
+                + (f" x {settings.rate_margin:g}" if args.rate_margin is not None else ""))
         if path.is_file() and not args.force:
             try:
                 sol = Solution.load(path)

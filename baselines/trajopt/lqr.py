@@ -222,7 +222,8 @@ class TrajOptLQR(TrajOpt):
     solution: the design costs far more than a step).  ``__call__`` returns the command
     ``{"q", "qd", "qdd"}`` of one feasible motion; it passes the workbench's shaping unchanged.
     Options (``--ref-opt``): the Bryson tolerances of :class:`LQRWeights` and ``gain_scale`` (a
-    factor on ``K``; 0 replays the plan through the same integration, open loop).  ``log`` holds,
+    factor on ``K``; 0 replays the plan through the same integration, open loop) and ``rate_margin``
+    (the plan tracked: the one solved within that share of the rate limit).  ``log`` holds,
     per node, ``(t, x - x*, da)``.
     """
 
@@ -234,8 +235,9 @@ class TrajOptLQR(TrajOpt):
                  q2_rad: float = LQRWeights.q2_rad, p2_rad_s: float = LQRWeights.p2_rad_s,
                  elbow_rad: float = LQRWeights.elbow_rad, elbow_rate_rad_s: float = LQRWeights.elbow_rate_rad_s,
                  accel_rad_s2: float = LQRWeights.accel_rad_s2,
-                 terminal_factor: float = LQRWeights.terminal_factor) -> None:
-        super().__init__(cache_dir)
+                 terminal_factor: float = LQRWeights.terminal_factor,
+                 rate_margin: float | None = None) -> None:
+        super().__init__(cache_dir, rate_margin)
         if isinstance(gain_scale, bool) or not isinstance(gain_scale, (int, float)) \
                 or not 0.0 <= gain_scale < math.inf:
             raise ValueError(f"gain_scale = {gain_scale!r}: must be a finite number >= 0")
@@ -299,5 +301,15 @@ class TrajOptLQR(TrajOpt):
         return self._cmd.step(pred, self._plan[0], self._plan[1])
 
 
-__all__ = ["TrajOptLQR", "LQRWeights", "TrackingDesign", "design", "linearise", "tv_lqr", "frozen_gain",
-           "error_transition", "interval_map", "interval_jacobians", "planar_swing"]
+class TrajOptLQRMargin(TrajOptLQR):
+    """``trajopt-lqr`` tracking a plan with room: the optimum solved within :data:`MARGIN` of the rate limit, so
+    that the feedback has rate left to add energy where the swing falls behind (``docs/trajopt_lqr.md``)."""
+
+    name = "trajopt-lqr-margin"
+    label = "trajopt-lqr on a plan solved within 90 % of the rate limit"
+
+    default_rate_margin = 0.9
+
+
+__all__ = ["TrajOptLQR", "TrajOptLQRMargin", "LQRWeights", "TrackingDesign", "design", "linearise", "tv_lqr",
+           "frozen_gain", "error_transition", "interval_map", "interval_jacobians", "planar_swing"]

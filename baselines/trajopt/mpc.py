@@ -10,7 +10,7 @@ on ``H = horizon_s / interval_s`` intervals of the compact interval map ``F``,
 
     maximise   w_E E(x_H) + s q2(x_{k_T}) - w sum_k |u_k|^2 / H                         (M1)
     subject to x_0 = x(t) (measured),  x_{k+1} = F(x_k, u_k),
-               ref_min + d <= q5, q7 <= ref_max - d,  and so do q5 + qd5 |qd5| / (2 a_max), q7 + ...
+               ref_min <= q5, q7 <= ref_max,  and so do q5 + qd5 |qd5| / (2 a_max), q7 + ...  (k >= 1)
                |qd5|, |qd7| <= rate_margin * rate_limit,  |u| <= 1,
                hardware profile: |qdot_j| <= speed_margin * qdot_max_j (j = q4..q10).
 
@@ -23,9 +23,11 @@ on ``H = horizon_s / interval_s`` intervals of the compact interval map ``F``,
   the node ``k_T`` of ``T``, as ``trajopt`` does over the whole episode; the sign ``s`` is chosen once,
   at the first such solve, by solving both and keeping the larger.
 * The braking term keeps every node able to stop inside the bounds, so the next problem, started
-  from the plan's own elbow state, is feasible.  The torque and wrench bounds of ``trajopt`` are left
-  out: they are never active along its optimum (``docs/mpc.md``), and they make up nine tenths of its
-  expression graph; the episode's metrics report the torques used.
+  from the command's elbow state, is feasible; node 0 (the measured state) has no bounds of its own,
+  so a command driven to a bound or to the full rate (after a fallback) does not make it infeasible.
+* The torque and wrench bounds of ``trajopt`` are left out: they are never active along its optimum
+  (``docs/mpc.md``), and they are 7,783 of the 18,433 nodes of its interval's expression graph; the
+  episode's metrics report the torques used.
 
 Measurement (as ``trajopt-lqr``): ``q2`` and ``p2 = M[q2,:] B (qd2, qd5, qd7)`` from the sensed state
 and the nominal model; the elbows' state is the command's own.  Warm start: the previous solution
@@ -62,7 +64,7 @@ FINAL_FACTOR = 4
 #: the largest constraint violation of an unconverged iterate that is still used as a plan
 FEASIBLE = 1e-6
 #: the instants (fractions of the episode) whose predicted swing :meth:`MPC.episode_stats` keeps
-PREDICTION_FRACTIONS = (0.0, 0.3, 0.6)
+PREDICTION_FRACTIONS = (0.0, 0.3, 0.6, 0.9)
 
 
 @dataclass(frozen=True)
@@ -156,14 +158,19 @@ class RecedingHorizon:
         self.final_solver = ca.nlpsol("mpc_final", "ipopt", nlp, {**opts,
                                                                   "ipopt.max_iter": FINAL_FACTOR * int(st.max_iter),
                                                                   "ipopt.max_wall_time": FINAL_FACTOR * st.budget_s})
-        d = a_max * h * h / 8.0  # the elbows stay inside the bounds between nodes too (as trajopt)
+        # The bounds are the shaping's own, [lo, hi] (no margin between nodes as trajopt keeps: the command
+        # integrator bounds every 1 kHz sample), and node 0 has none: it is the measured state, which the
+        # command may have driven to the bound or the full rate after a fallback, and which is then feasible.
         v = st.rate_margin * rate
-        lbX = np.tile([-np.inf, -np.inf, lo + d, lo + d, -v, -v], (H + 1, 1))
-        ubX = np.tile([np.inf, np.inf, hi - d, hi - d, v, v], (H + 1, 1))
+        lbX = np.tile([-np.inf, -np.inf, lo, lo, -v, -v], (H + 1, 1))
+        ubX = np.tile([np.inf, np.inf, hi, hi, v, v], (H + 1, 1))
+        lbX[0], ubX[0] = -np.inf, np.inf
         self.lbx = np.concatenate([lbX.ravel(), -np.ones(NU * H)])
         self.ubx = np.concatenate([ubX.ravel(), np.ones(NU * H)])
-        lbg = [np.zeros(NX * (H + 1)), np.full(2 * (H + 1), lo + d)]
-        ubg = [np.zeros(NX * (H + 1)), np.full(2 * (H + 1), hi - d)]
+        brake_lo, brake_hi = np.full(2 * (H + 1), lo), np.full(2 * (H + 1), hi)
+        brake_lo[:2], brake_hi[:2] = -np.inf, np.inf
+        lbg = [np.zeros(NX * (H + 1)), brake_lo]
+        ubg = [np.zeros(NX * (H + 1)), brake_hi]
         if hardware:
             speed = np.tile(st.speed_margin * KINOVA_SPEED_LIMIT, H + 1)
             lbg.append(-speed)
@@ -172,6 +179,10 @@ class RecedingHorizon:
             lbg.append(np.zeros(4))
             ubg.append(np.zeros(4))
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        # the blocks of g, node by node: (nodes, values per node); one "node" for those not shifted
+        self.g_blocks = [(1, NX), (H, NX), (H + 1, 2)] + ([(H + 1, len(ARM))] if hardware else []) \
+            + ([(1, 4)] if st.terminal == "home" else [])
+        assert sum(r * c for r, c in self.g_blocks) == len(self.lbg)
         self.n_X = NX * (H + 1)
 
     def solve(self, w0: np.ndarray, x0: np.ndarray, end_node: int | None, sign: float,
@@ -202,6 +213,21 @@ class RecedingHorizon:
         # an iterate that ran out of iterations is still a plan where it is feasible (it is the best found)
         ok = bool(np.all(np.isfinite(w))) and math.isfinite(float(res["f"])) and (converged or violation <= FEASIBLE)
         return w, -float(res["f"]), ok, stats, (res["lam_x"], res["lam_g"])
+
+    def shift_w(self, w: np.ndarray, s: int) -> np.ndarray:
+        """A solution vector (or its bound multipliers) ``s`` nodes on: each node's values moved ``s`` back, the last
+        node's repeated."""
+        X, U = self.split(w)
+        return self.join(_shifted(X, s), _shifted(U, s))
+
+    def shift_g(self, lam_g: np.ndarray, s: int) -> np.ndarray:
+        """The constraint multipliers ``s`` nodes on, block by block (the initial-state block kept)."""
+        out, i = [], 0
+        for rows, width in self.g_blocks:
+            block = lam_g[i:i + rows * width]
+            out.append(block if rows == 1 else _shifted(block.reshape(rows, width), s).ravel())
+            i += rows * width
+        return np.concatenate(out)
 
     def split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(X (H+1, 6), U (H, 2))`` of a solution vector."""
@@ -238,6 +264,11 @@ class RecedingHorizon:
         """The oscillation energy (C2) of state ``x`` [J]."""
         cs = self.compact
         return float(cs.oscillation_energy(ca.DM([x[0], x[2], x[3]]), cs.m22_home * x[1]))
+
+
+def _shifted(A: np.ndarray, s: int) -> np.ndarray:
+    """The rows of ``A`` moved ``s`` up, its last row repeated below."""
+    return np.concatenate([A[s:], np.repeat(A[-1:], s, axis=0)]) if s > 0 else A
 
 
 _PROBLEMS: dict[tuple[Any, ...], RecedingHorizon] = {}
@@ -322,19 +353,19 @@ class MPC:
         t = k * st.interval_s
         remaining = int(round((self._T - t) / st.interval_s))
         end_node = remaining if remaining <= H else None
+        lam = None
         if self._w is None:
             w0 = prob.rollout_guess(x0)
-        else:  # the previous solution shifted to this node, its last input repeated
-            X, U = prob.split(self._w)
+        else:  # the previous solution and its multipliers shifted to this node, the last node repeated
             s = min(k - self._plan_start, H)
-            X = np.concatenate([X[s:], np.repeat(X[-1:], s, axis=0)])
-            U = np.concatenate([U[s:], np.repeat(U[-1:], s, axis=0)])
-            w0 = prob.join(X, U)
+            w0 = prob.shift_w(self._w, s)
+            if self._lam is not None:
+                lam = (prob.shift_w(np.array(self._lam[0]).ravel(), s), prob.shift_g(np.array(self._lam[1]).ravel(), s))
         signs = [self._sign] if end_node is None or self._sign is not None else [1.0, -1.0]
         best: tuple[float, np.ndarray, bool, dict[str, Any], tuple[Any, Any], float] | None = None
         for sign in signs:
             t0 = time.perf_counter()
-            w, value, ok, stats, lam = prob.solve(w0, x0, end_node, sign or 0.0, self._lam,
+            w, value, ok, stats, lam_new = prob.solve(w0, x0, end_node, sign or 0.0, lam,
                                                   prob.final_solver if len(signs) > 1 else None)
             wall = time.perf_counter() - t0
             self._solve_s.append(wall)
@@ -348,7 +379,7 @@ class MPC:
             elif not stats["converged"]:
                 self._unconverged += 1
             if ok and not late and (best is None or value > best[0]):
-                best = (value, w, ok, stats, lam, sign or 0.0)
+                best = (value, w, ok, stats, lam_new, sign or 0.0)
         if best is None:  # every solve failed: the previous plan plays on (the first: the rollout guess)
             if self._U is None:
                 self._w = w0

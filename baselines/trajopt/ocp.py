@@ -122,11 +122,23 @@ class OCPSettings:
     tol: float = 1e-8
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario) -> OCPSettings:
+    def for_scenario(cls, scenario: Scenario, rate_margin: float | None = None) -> OCPSettings:
         """The settings of ``scenario``'s problem: the plan keeps the scenario's acceleration bound
-        (the one the workbench's shaping applies; a lifted bound, ``inf``, plans with the default)."""
+        (the one the workbench's shaping applies; a lifted bound, ``inf``, plans with the default);
+        ``rate_margin``: the fraction of the rate limit the plan may use (default: the field's)."""
         accel = float(scenario.accel_limit)
-        return cls(accel_limit=accel) if math.isfinite(accel) else cls()
+        kw: dict[str, float] = {"accel_limit": accel} if math.isfinite(accel) else {}
+        if rate_margin is not None:
+            check_rate_margin(rate_margin)
+            kw["rate_margin"] = float(rate_margin)
+        return cls(**kw)
+
+
+def check_rate_margin(value: Any) -> None:
+    """Refuse a rate margin outside (0, 1] (a ``ValueError`` naming it)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 < value <= 1.0:
+        raise ValueError(f"rate_margin = {value!r}: allowed range is (0, 1] (the fraction of the rate limit "
+                         "the plan may use)")
 
 
 def default_cache_dir() -> Path:

@@ -14,6 +14,7 @@ from baselines.trajopt.ocp import (
     TrajOptCacheCorrupt,
     TrajOptCacheMissing,
     cache_path,
+    check_rate_margin,
     problem_key,
 )
 from workbench.scenario import Scenario
@@ -30,8 +31,14 @@ class TrajOpt:
     #: the optimum of a comparison: every reference's optimality gap is its peak over this one's
     is_optimum = True
 
-    def __init__(self, cache_dir: str | os.PathLike | None = None) -> None:
+    #: the share of the rate limit the plan was solved within, unless ``rate_margin`` is given
+    default_rate_margin = OCPSettings.rate_margin
+
+    def __init__(self, cache_dir: str | os.PathLike | None = None, rate_margin: float | None = None) -> None:
+        rate_margin = self.default_rate_margin if rate_margin is None else rate_margin
+        check_rate_margin(rate_margin)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
+        self.rate_margin = float(rate_margin)  # the plan's share of the rate limit (a plan with room: < 1)
         self.settings = OCPSettings()  # replaced by the scenario's in reset
         self.solution: Solution | None = None
 
@@ -39,9 +46,9 @@ class TrajOpt:
         if scenario.mode != "passive":
             raise TrajOptCacheMissing(f"trajopt plans for mode passive only; this scenario has mode "
                                       f"{scenario.mode!r}")
-        self.settings = OCPSettings.for_scenario(scenario)
+        self.settings = OCPSettings.for_scenario(scenario, self.rate_margin)
         path = cache_path(scenario, self.settings, self.cache_dir)
-        cmd, toml = optimize_command(scenario, self.cache_dir)
+        cmd, toml = optimize_command(scenario, self.cache_dir, self.rate_margin)
         if not path.is_file():
             extra = f" (FILE.toml: {', '.join(toml)}; these have no flag)" if toml else ""
             raise TrajOptCacheMissing(f"no cached trajopt solution for this plant and scenario ({path.name} "

@@ -22,6 +22,8 @@ from workbench.report.headline import bars_page
 from workbench.report.overlays import overlay_page
 from workbench.report.parallel import write_parallel
 from workbench.report.phase import PHASE_TITLE, phase_page_count, phase_pages
+from workbench.report.predictions import page_title as prediction_title
+from workbench.report.predictions import predicting_references, prediction_page
 from workbench.report.sweep_scores import FAMILY_TITLE, family_page
 from workbench.report.tables import table_page_count, table_pages
 from workbench.report.title import title_page
@@ -61,6 +63,8 @@ def page_families(result: CompareResult) -> list[PageFamily]:
              for title in FIGURE_SET]
     fams.append(PageFamily((PHASE_TITLE,) * phase_page_count(result), lambda: phase_pages(result),
                            0.35 * per_ref * len(result.config.q2_0)))
+    fams += [PageFamily((prediction_title(name),), partial(lambda n: [prediction_page(result, n)], name), 0.2)
+             for name in predicting_references(result)]
     fams += [PageFamily((page_title(r),), partial(lambda r: [training_page(r)], r), 0.1)
              for r in refs if r.training_curve is not None]
     film = result.filmstrip_episodes()

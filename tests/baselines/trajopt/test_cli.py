@@ -48,8 +48,9 @@ class _Captured(Exception):
     pass
 
 
-def _run_hint(cmd: str, monkeypatch) -> Scenario:
-    """Run the hinted `workbench optimize` up to the solve and return the scenario it would solve."""
+def _run_hint(cmd: str, monkeypatch, settings_seen: list[OCPSettings] | None = None) -> Scenario:
+    """Run the hinted `workbench optimize` up to the solve and return the scenario it would solve (its settings
+    appended to ``settings_seen``)."""
     import baselines.trajopt.ocp as ocp_module
 
     seen: list[Scenario] = []
@@ -57,6 +58,8 @@ def _run_hint(cmd: str, monkeypatch) -> Scenario:
     class Capture:
         def __init__(self, scenario: Scenario, settings: OCPSettings) -> None:
             seen.append(scenario)
+            if settings_seen is not None:
+                settings_seen.append(settings)
             raise _Captured
 
     monkeypatch.setattr(ocp_module, "SwingUpOCP", Capture)
@@ -113,3 +116,18 @@ def test_optimize_re_solves_an_unreadable_cached_file(tmp_path: Path, monkeypatc
     _run_hint(f"workbench optimize --q2-0 0.3 --limits paper --cache-dir {tmp_path}", monkeypatch)
     out = capsys.readouterr().out
     assert path.name in out and "unreadable" in out
+
+
+def test_a_plan_with_room_is_its_own_problem_and_its_hint_names_the_margin(tmp_path: Path, monkeypatch) -> None:
+    """``rate_margin`` enters the cache key; the hint's command solves exactly that problem."""
+    sc = Scenario(q2_0=0.3)
+    with pytest.raises(TrajOptCacheMissing) as exc:
+        make("trajopt-lqr-margin", cache_dir=str(tmp_path)).reset(sc)
+    cmd = re.search(r"`(workbench optimize[^`]*)`", str(exc.value)).group(1)
+    assert "--rate-margin 0.9" in cmd
+    settings: list[OCPSettings] = []
+    solved = _run_hint(cmd, monkeypatch, settings)
+    assert settings[0].rate_margin == 0.9
+    assert problem_key(solved, settings[0]) == problem_key(sc, OCPSettings.for_scenario(sc, 0.9))
+    assert problem_key(sc, settings[0]) != problem_key(sc, OCPSettings.for_scenario(sc))
+    assert main(["optimize", "--rate-margin", "1.5", "--cache-dir", str(tmp_path)]) == 2
