@@ -71,8 +71,9 @@ def trajopt_numbers() -> list[dict]:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
         rows.append({"source": _rel(path), "q2_0": meta["scenario"]["q2_0"], "limits": meta["scenario"]["limits"],
+                     "rate_margin": meta["settings"]["rate_margin"],
                      "predicted_peak_rad": round(meta["predicted_peak_rad"], 4)})
-    return sorted(rows, key=lambda r: (r["limits"] != "paper", -r["q2_0"]))
+    return sorted(rows, key=lambda r: (-r["rate_margin"], r["limits"] != "paper", -r["q2_0"]))
 
 
 def compare_numbers(metrics: Path) -> dict:
@@ -188,8 +189,9 @@ def render_sac_paper_episodes(n: dict) -> str:
 
 
 def render_trajopt_table(n: dict) -> str:
-    lines = ["| q2_0 [rad] | limits | predicted peak abs(q2) [rad] |", "| --- | --- | --- |"]
-    lines += [f"| {_angles(r['q2_0'])} | {r['limits']} | {r['predicted_peak_rad']:.4f} |" for r in n["trajopt"]]
+    lines = ["| q2_0 [rad] | limits | rate margin | predicted peak abs(q2) [rad] |", "| --- | --- | --- | --- |"]
+    lines += [f"| {_angles(r['q2_0'])} | {r['limits']} | {r['rate_margin']:g} | {r['predicted_peak_rad']:.4f} |"
+              for r in n["trajopt"]]
     return "\n\n" + "\n".join(lines) + "\n\n"
 
 
