@@ -236,3 +236,16 @@ def test_reference_declares_itself_and_refuses_bad_input(tmp_path) -> None:
         LQRWeights(q2_rad=0.0)
     with pytest.raises(RuntimeError, match="reset"):
         TrajOptLQR()(0.0, np.zeros(NV), np.zeros(NV))
+
+
+@pytest.mark.parametrize("q2_0", ANGLES)
+def test_the_plan_with_room_keeps_its_rate_margin(q2_0: float) -> None:
+    """The shipped plans of trajopt-lqr-margin stay within 90 % of the rate limit at every node, so the tracker's
+    feedback has a tenth of the rate left."""
+    sc = Scenario(q2_0=q2_0)
+    ref = make("trajopt-lqr-margin")
+    ref.reset(sc)
+    assert ref.settings.rate_margin == 0.9 and ref.solution is not None
+    assert np.max(np.abs(ref.solution.X[:, 4:6])) <= 0.9 * sc.rate_limit * (1 + 1e-6)
+    full = _plan(sc)[0]
+    assert np.max(np.abs(full.X[:, 4:6])) > 0.9 * sc.rate_limit  # the full-rate plan does use that tenth
