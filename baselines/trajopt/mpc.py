@@ -173,6 +173,7 @@ class RecedingHorizon:
         ubg = [np.zeros(NX * (H + 1)), brake_hi]
         if hardware:
             speed = np.tile(st.speed_margin * KINOVA_SPEED_LIMIT, H + 1)
+            speed[:len(KINOVA_SPEED_LIMIT)] = np.inf  # node 0 is the measured state (as its bounds)
             lbg.append(-speed)
             ubg.append(speed)
         if st.terminal == "home":
@@ -180,7 +181,7 @@ class RecedingHorizon:
             ubg.append(np.zeros(4))
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         # the blocks of g, node by node: (nodes, values per node); one "node" for those not shifted
-        self.g_blocks = [(1, NX), (H, NX), (H + 1, 2)] + ([(H + 1, len(ARM))] if hardware else []) \
+        self.g_blocks = [(1, NX), (H, NX), (H + 1, 2)] + ([(H + 1, len(KINOVA_SPEED_LIMIT))] if hardware else []) \
             + ([(1, 4)] if st.terminal == "home" else [])
         assert sum(r * c for r, c in self.g_blocks) == len(self.lbg)
         self.n_X = NX * (H + 1)

@@ -78,3 +78,11 @@ def test_the_last_horizon_plans_for_the_final_swing() -> None:
     assert trace.status == "ok" and ref._sign in (1.0, -1.0)
     # both signs were solved at the switch: one solve more than the re-planning instants
     assert ref.episode_stats()["solves"] == round(sc.duration_s / ref.settings.period_s) + 1
+
+
+def test_under_the_hardware_profile_it_keeps_kinovas_speed_limits() -> None:
+    """The hardware problem bounds every arm joint's speed (the wrist's counter-rotation included)."""
+    sc = Scenario(q2_0=0.1, duration_s=4.0, limits="hardware")
+    metrics, _ = measure("mpc", "mpc", sc)
+    assert metrics.status == "ok" and metrics.reference_stats["failures"] == 0
+    assert metrics.limits.speed_peak_ratio <= 1.0
