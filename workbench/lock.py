@@ -6,7 +6,9 @@ refused with one line naming the holder (exit code 2).  The lock is an advisory 
 ``FOLDER/.workbench.lock``: the kernel drops it when the holding process ends in any way (a
 crash or ``kill -9`` included), so a lock is never stale, and the file's text only says who
 holds it.  Children that inherit the descriptor hold the lock with their parent; that is what
-a run's worker processes should do.  Where the platform has no ``flock`` (Windows) the lock is
+a run's worker processes should do.  They end with it (:mod:`workbench.worker`), but not in the
+same instant: a run that finds the lock held by a process of this host that has ended waits up
+to :data:`ENDING_GRACE_S` for its children to let go.  Where the platform has no ``flock`` (Windows) the lock is
 not taken, and the run proceeds without it.
 """
 
@@ -23,6 +25,24 @@ from workbench.errors import UsageError
 
 #: the lock file inside a locked folder
 LOCK_FILE = ".workbench.lock"
+
+
+#: how long a run waits for the lock of a run that has ended (its children, which hold it too, end with it)
+ENDING_GRACE_S = 2.0
+
+
+def _holder_ended(holder: str) -> bool:
+    """Whether the holder text names a process on this host that no longer runs."""
+    parts = holder.split()
+    if len(parts) < 4 or parts[0] != "pid" or parts[2] != "on" or parts[3] != socket.gethostname():
+        return False
+    try:
+        os.kill(int(parts[1]), 0)
+    except ProcessLookupError:
+        return True
+    except (ValueError, OSError):
+        return False
+    return False
 
 
 class FolderBusy(UsageError):
@@ -70,15 +90,19 @@ class FolderLock:
         except OSError as exc:
             raise UsageError(f"{self.option} {str(self.folder)!r}: cannot lock it ({exc.strerror or exc}): "
                              "expected a writable folder") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        deadline = time.monotonic() + ENDING_GRACE_S
+        while True:
             try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
                 holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "another process"
-            finally:
+                if _holder_ended(holder) and time.monotonic() < deadline:
+                    time.sleep(0.02)  # the run is gone; its children, which inherited the lock, are ending
+                    continue
                 os.close(fd)
-            raise FolderBusy(f"{self.option} {str(self.folder)!r} is in use by {holder}: "
-                             "wait for that run to end, or choose another folder") from None
+                raise FolderBusy(f"{self.option} {str(self.folder)!r} is in use by {holder}: "
+                                 "wait for that run to end, or choose another folder") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, (_holder_text() + "\n").encode(), 0)
         FolderLock._held[self._key] = [fd, 1]
