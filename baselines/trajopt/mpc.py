@@ -11,7 +11,7 @@ on ``H = horizon_s / interval_s`` intervals of the compact interval map ``F``,
     maximise   w_E E(x_H) + s q2(x_{k_T}) - w sum_k |u_k|^2 / H                         (M1)
     subject to x_0 = x(t) (measured),  x_{k+1} = F(x_k, u_k),
                ref_min <= q5, q7 <= ref_max,  and so do q5 + qd5 |qd5| / (2 a_max), q7 + ...  (k >= 1)
-               |qd5|, |qd7| <= rate_margin * rate_limit,  |u| <= 1,
+               |qd5|, |qd7| <= rate_margin * rate_limit,  |u| <= 1,  |q2| <= swing_max_rad  (k >= 1),
                hardware profile: |qdot_j| <= speed_margin * qdot_max_j (j = q4..q10).
 
 * Away from the episode's end (``w_E = 1, s = 0``) the plan maximises the swing's energy at the
@@ -19,15 +19,27 @@ on ``H = horizon_s / interval_s`` intervals of the compact interval map ``F``,
   oscillation_energy`, eq. C2): it rewards pumping and nothing else (not a shifted centre, not the
   elbows' own speed).  ``terminal = "home"`` instead asks for the elbows at home and at rest at the
   horizon's end and maximises the swing energy there (``docs/mpc.md`` measures both).
-* Once the episode's end ``T`` lies inside the horizon (``w_E = 0``) the plan maximises ``s q2(T)`` at
-  the node ``k_T`` of ``T``, as ``trajopt`` does over the whole episode; the sign ``s`` is chosen once,
-  at the first such solve, by solving both and keeping the larger.
+* Once the episode's end ``T`` lies within ``final_horizon_s`` a second problem of that horizon takes
+  over (``w_E = 0``): it maximises ``s q2(T)`` at the node ``k_T`` of ``T``, as ``trajopt`` does over
+  the whole episode, on a horizon that shrinks to ``T``.  The sign ``s`` is chosen once, at the switch,
+  by solving both signs from two guesses (the plan so far and a pumping rollout) and keeping the best.
+  Energy alone does not time the swing's last peak to ``T``; with a 12 s final horizon the plan has
+  several swings to do so (``docs/mpc.md``: 2 s reach 93.6 % of the optimum from 0 rad, 12 s 96.6 %).
 * The braking term keeps every node able to stop inside the bounds, so the next problem, started
   from the command's elbow state, is feasible; node 0 (the measured state) has no bounds of its own,
   so a command driven to a bound or to the full rate (after a fallback) does not make it infeasible.
 * The torque and wrench bounds of ``trajopt`` are left out: they are never active along its optimum
   (``docs/mpc.md``), and they are 7,783 of the 18,433 nodes of its interval's expression graph; the
   episode's metrics report the torques used.
+
+The model's region: the plan assumes a planar swing, the suspension's other hinges (q1, q3) at rest
+at zero.  Where the sensed state leaves that plane by more than ``model_tol`` (a large push on the
+platform does; the sweep's other families do not) the reference brakes the elbows to rest, the
+hierarchy alone recovers the swing, and the first interval back in the plane re-plans (the time held
+is counted as ``off_model_s``).
+
+The NLP's functions are compiled to C once and kept on disk (:mod:`baselines.trajopt.compiled_nlp`);
+``functions = "interpreted"`` keeps CasADi's virtual machine.
 
 Measurement (as ``trajopt-lqr``): ``q2`` and ``p2 = M[q2,:] B (qd2, qd5, qd7)`` from the sensed state
 and the nominal model; the elbows' state is the command's own.  Warm start: the previous solution
@@ -42,23 +54,25 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import astuple, dataclass, fields
+from dataclasses import astuple, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from baselines.trajopt import compiled_nlp
 from baselines.trajopt.command import ElbowCommand
 from baselines.trajopt.compact import CompactSwing
 from baselines.trajopt.lqr import planar_swing
 from baselines.trajopt.ocp import NU, NX, measured_momentum
 from workbench.paths import default_model_path
-from workbench.plant.model import ARM, KINOVA_SPEED_LIMIT, Q2
+from workbench.plant.model import ARM, KINOVA_SPEED_LIMIT, Q1, Q2, Q3
 from workbench.scenario import Scenario
 
 TERMINALS = ("energy", "home")
 SOLVERS = ("ipopt", "ipopt-lbfgs")
+FUNCTIONS = ("compiled", "interpreted")
 #: the one-off solves that choose the final swing's sign get this many times the iterations and budget
 FINAL_FACTOR = 4
 #: the largest constraint violation of an unconverged iterate that is still used as a plan
@@ -83,12 +97,18 @@ class MPCSettings:
     rate_margin: float = 0.999  # fraction of the rate limit the plan may use (as trajopt's)
     speed_margin: float = 0.9  # fraction of Kinova's speed limits (hardware profile)
     smooth_weight: float = 1e-3  # w of (M1)
+    swing_max_rad: float = 1.5  # |q2| planned at most this (the cables stay taut below pi/2)
+    final_horizon_s: float = 12.0  # the final swing's problem from this long before the end [s] (docs/mpc.md) ...
+    mismatch_horizon_s: float = 6.0  # ... or from this long, where the model predicts the swing poorly [s]
+    prediction_tol: float = 0.04  # poorly: the prediction error above this fraction of the swing's motion
+    functions: str = "compiled"  # compiled (C, cached on disk: compiled_nlp) | interpreted (CasADi's VM)
+    model_tol: float = 0.05  # the swing out of its plane (q1 or q3) by more than this [rad]: hold
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in ("terminal", "solver"):
-                allowed = TERMINALS if f.name == "terminal" else SOLVERS
+            if f.name in ("terminal", "solver", "functions"):
+                allowed = {"terminal": TERMINALS, "solver": SOLVERS, "functions": FUNCTIONS}[f.name]
                 if value not in allowed:
                     raise ValueError(f"{f.name} = {value!r}: allowed values are {', '.join(allowed)}")
                 continue
@@ -105,6 +125,12 @@ class MPCSettings:
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1 or self.period_s >= self.horizon_s:
             raise ValueError(f"period_s = {self.period_s}: must be a multiple of interval_s = {self.interval_s} "
                              f"below horizon_s = {self.horizon_s}")
+        for name in ("final_horizon_s", "mismatch_horizon_s"):
+            value = getattr(self, name)
+            ratio = value / self.interval_s
+            if abs(ratio - round(ratio)) > 1e-9 or value < self.period_s:
+                raise ValueError(f"{name} = {value}: must be a multiple of interval_s = {self.interval_s}, at least "
+                                 f"period_s = {self.period_s}")
         if not self.rate_margin <= 1.0 or not self.speed_margin <= 1.0:
             raise ValueError(f"rate_margin = {self.rate_margin}, speed_margin = {self.speed_margin}: must be <= 1")
 
@@ -128,23 +154,6 @@ class RecedingHorizon:
         lo, hi, rate, a_max = self.bounds = bounds
         H, h = st.H, st.interval_s
         self.F = compact.interval_function(h, st.substeps, a_max)
-        X = ca.SX.sym("X", NX, H + 1)
-        U = ca.SX.sym("U", NU, H)
-        x0, wT, wE = ca.SX.sym("x0", NX), ca.SX.sym("wT", H + 1), ca.SX.sym("wE")
-        X1 = self.F.map(H, "serial")(X[:, :H], U)
-        brake = X[2:4, :] + X[4:6, :] * ca.fabs(X[4:6, :]) / (2 * a_max)
-        m22 = compact.m22_home
-        g = [X[:, 0] - x0, ca.vec(X1 - X[:, 1:]), ca.vec(brake)]
-        if hardware:
-            speeds = ca.horzcat(*[compact.joint_speeds(X[:, k])[ARM] for k in range(H + 1)])
-            g.append(ca.vec(speeds))
-        if st.terminal == "home":  # the elbows home and at rest at the horizon's end (wE switches it on)
-            g.append(wE * X[2:6, H])
-            E = compact.swing_energy(X[0, H], m22 * X[1, H])
-        else:
-            E = compact.oscillation_energy(ca.vertcat(X[0, H], X[2, H], X[3, H]), m22 * X[1, H])
-        f = -wE * E - ca.dot(wT, X[0, :].T) + st.smooth_weight * ca.sumsqr(U) / H
-        nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "f": f, "g": ca.vertcat(*g), "p": ca.vertcat(x0, wT, wE)}
         opts: dict[str, Any] = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                                 "ipopt.max_iter": int(st.max_iter), "ipopt.tol": st.tol,
                                 "ipopt.acceptable_tol": 10 * st.tol, "ipopt.acceptable_iter": 5,
@@ -153,17 +162,25 @@ class RecedingHorizon:
                                 "ipopt.warm_start_mult_bound_push": 1e-6}
         if st.solver == "ipopt-lbfgs":
             opts["ipopt.hessian_approximation"] = "limited-memory"
-        self.solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
         # the one-off choice of the final swing's sign: from a guess planned for energy, so more iterations
-        self.final_solver = ca.nlpsol("mpc_final", "ipopt", nlp, {**opts,
-                                                                  "ipopt.max_iter": FINAL_FACTOR * int(st.max_iter),
-                                                                  "ipopt.max_wall_time": FINAL_FACTOR * st.budget_s})
+        final_opts = {**opts, "ipopt.max_iter": FINAL_FACTOR * int(st.max_iter),
+                      "ipopt.max_wall_time": FINAL_FACTOR * st.budget_s}
+        # compiled: the graph in MX, whose C source keeps one copy of the interval map and its derivatives
+        # (1.4 MB; the SX graph, flattened over the horizon, gives 15 MB); interpreted: SX, the faster of
+        # the two in CasADi's virtual machine
+        compiled = st.functions == "compiled"
+        solvers, self.functions = compiled_nlp.ipopt("mpc", self._nlp(ca.MX if compiled else ca.SX, hardware),
+                                                     [opts, final_opts], compiled)
+        if compiled and self.functions != "compiled":  # no compiler: the faster interpreted graph
+            solvers, _ = compiled_nlp.ipopt("mpc", self._nlp(ca.SX, hardware), [opts, final_opts], False)
+        self.solver, self.final_solver = solvers
         # The bounds are the shaping's own, [lo, hi] (no margin between nodes as trajopt keeps: the command
         # integrator bounds every 1 kHz sample), and node 0 has none: it is the measured state, which the
         # command may have driven to the bound or the full rate after a fallback, and which is then feasible.
         v = st.rate_margin * rate
-        lbX = np.tile([-np.inf, -np.inf, lo, lo, -v, -v], (H + 1, 1))
-        ubX = np.tile([np.inf, np.inf, hi, hi, v, v], (H + 1, 1))
+        q2_max = st.swing_max_rad
+        lbX = np.tile([-q2_max, -np.inf, lo, lo, -v, -v], (H + 1, 1))
+        ubX = np.tile([q2_max, np.inf, hi, hi, v, v], (H + 1, 1))
         lbX[0], ubX[0] = -np.inf, np.inf
         self.lbx = np.concatenate([lbX.ravel(), -np.ones(NU * H)])
         self.ubx = np.concatenate([ubX.ravel(), np.ones(NU * H)])
@@ -185,6 +202,28 @@ class RecedingHorizon:
             + ([(1, 4)] if st.terminal == "home" else [])
         assert sum(r * c for r, c in self.g_blocks) == len(self.lbg)
         self.n_X = NX * (H + 1)
+
+    def _nlp(self, S: Any, hardware: bool) -> dict[str, Any]:
+        """The NLP (M1) in CasADi's symbol type ``S`` (``ca.SX`` or ``ca.MX``)."""
+        st, compact = self.settings, self.compact
+        H, a_max = st.H, self.bounds[3]
+        X = S.sym("X", NX, H + 1)
+        U = S.sym("U", NU, H)
+        x0, wT, wE = S.sym("x0", NX), S.sym("wT", H + 1), S.sym("wE")
+        X1 = self.F.map(H, "serial")(X[:, :H], U)
+        brake = X[2:4, :] + X[4:6, :] * ca.fabs(X[4:6, :]) / (2 * a_max)
+        m22 = compact.m22_home
+        g = [X[:, 0] - x0, ca.vec(X1 - X[:, 1:]), ca.vec(brake)]
+        if hardware:
+            speeds = ca.horzcat(*[compact.joint_speeds(X[:, k])[ARM] for k in range(H + 1)])
+            g.append(ca.vec(speeds))
+        if st.terminal == "home":  # the elbows home and at rest at the horizon's end (wE switches it on)
+            g.append(wE * X[2:6, H])
+            E = compact.swing_energy(X[0, H], m22 * X[1, H])
+        else:
+            E = compact.oscillation_energy(ca.vertcat(X[0, H], X[2, H], X[3, H]), m22 * X[1, H])
+        f = -wE * E - ca.dot(wT, X[0, :].T) + st.smooth_weight * ca.sumsqr(U) / H
+        return {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "f": f, "g": ca.vertcat(*g), "p": ca.vertcat(x0, wT, wE)}
 
     def solve(self, w0: np.ndarray, x0: np.ndarray, end_node: int | None, sign: float,
               lam: tuple[Any, Any] | None, solver: Any = None) -> tuple[np.ndarray, float, bool, dict[str, Any],
@@ -267,6 +306,11 @@ class RecedingHorizon:
         return float(cs.oscillation_energy(ca.DM([x[0], x[2], x[3]]), cs.m22_home * x[1]))
 
 
+def _fitted(A: np.ndarray, n: int) -> np.ndarray:
+    """The first ``n`` rows of ``A``, its last row repeated where it has fewer."""
+    return A[:n] if len(A) >= n else np.concatenate([A, np.repeat(A[-1:], n - len(A), axis=0)])
+
+
 def _shifted(A: np.ndarray, s: int) -> np.ndarray:
     """The rows of ``A`` moved ``s`` up, its last row repeated below."""
     return np.concatenate([A[s:], np.repeat(A[-1:], s, axis=0)]) if s > 0 else A
@@ -284,8 +328,12 @@ def compact_swing(model_path: str | os.PathLike | None = None) -> CompactSwing:
     return _COMPACT[path]
 
 
-def problem(settings: MPCSettings, bounds: tuple[float, float, float, float], hardware: bool) -> RecedingHorizon:
-    """The :class:`RecedingHorizon` of these settings and shaping bounds, built once per process."""
+def problem(settings: MPCSettings, bounds: tuple[float, float, float, float], hardware: bool,
+            horizon_s: float | None = None) -> RecedingHorizon:
+    """The :class:`RecedingHorizon` of these settings and shaping bounds, built once per process; ``horizon_s``: one
+    of the final swing's, over that horizon instead of ``settings.horizon_s``."""
+    if horizon_s is not None:
+        settings = replace(settings, horizon_s=horizon_s)
     key = (astuple(settings), bounds, hardware)
     if key not in _PROBLEMS:
         _PROBLEMS[key] = RecedingHorizon(compact_swing(), settings, bounds, hardware)
@@ -296,7 +344,7 @@ class MPC:
     """Nonlinear MPC of the swing (module docstring); options: the fields of :class:`MPCSettings`."""
 
     name = "mpc"
-    label = "nonlinear MPC: IPOPT every 0.2 s over 2 s, the swing's energy, then |q2(T)|"
+    label = "nonlinear MPC: IPOPT every 0.2 s, the swing's energy over 2 s, then |q2(T)| over the last 12 s"
 
     def __init__(self, horizon_s: float = MPCSettings.horizon_s, interval_s: float = MPCSettings.interval_s,
                  period_s: float = MPCSettings.period_s, substeps: int = MPCSettings.substeps,
@@ -304,10 +352,20 @@ class MPC:
                  max_iter: int = MPCSettings.max_iter, tol: float = MPCSettings.tol,
                  budget_s: float = MPCSettings.budget_s, rate_margin: float = MPCSettings.rate_margin,
                  speed_margin: float = MPCSettings.speed_margin,
-                 smooth_weight: float = MPCSettings.smooth_weight) -> None:
-        self.settings = MPCSettings(horizon_s, interval_s, period_s, substeps, terminal, solver, max_iter, tol,
-                                    budget_s, rate_margin, speed_margin, smooth_weight)
+                 smooth_weight: float = MPCSettings.smooth_weight, swing_max_rad: float = MPCSettings.swing_max_rad,
+                 final_horizon_s: float = MPCSettings.final_horizon_s,
+                 mismatch_horizon_s: float = MPCSettings.mismatch_horizon_s,
+                 prediction_tol: float = MPCSettings.prediction_tol,
+                 functions: str = MPCSettings.functions, model_tol: float = MPCSettings.model_tol) -> None:
+        self.settings = MPCSettings(
+            horizon_s=horizon_s, interval_s=interval_s, period_s=period_s, substeps=substeps, terminal=terminal,
+            solver=solver, max_iter=max_iter, tol=tol, budget_s=budget_s, rate_margin=rate_margin,
+            speed_margin=speed_margin, smooth_weight=smooth_weight, swing_max_rad=swing_max_rad,
+            final_horizon_s=final_horizon_s,
+            mismatch_horizon_s=mismatch_horizon_s, prediction_tol=prediction_tol, functions=functions,
+            model_tol=model_tol)
         self._problem: RecedingHorizon | None = None
+        self._finals: tuple[RecedingHorizon, RecedingHorizon] | None = None  # the final swing's (final, mismatch)
         self._cmd = ElbowCommand()
         self._reset_episode(15.0)
 
@@ -317,6 +375,7 @@ class MPC:
         self._plan_start = 0  # the node at which the current plan starts
         self._U: np.ndarray | None = None  # its inputs (H, 2) [rad/s^2]
         self._w: np.ndarray | None = None  # its solution vector (the next guess)
+        self._w_prob: RecedingHorizon | None = None  # the problem it solves
         self._lam: tuple[Any, Any] | None = None
         self._sign: float | None = None  # the final swing's sign, once chosen
         self._solve_s: list[float] = []
@@ -325,6 +384,9 @@ class MPC:
         self._over_budget = 0  # solves past budget_s (the previous plan kept)
         self._iterations: list[int] = []
         self._predictions: list[dict[str, Any]] = []
+        self._pred_err = 0.0  # summed |q2 measured - q2 predicted| at the solves [rad]
+        self._pred_move = 0.0  # summed |q2 measured - q2 at the plan's start| [rad]
+        self._off_model_steps = 0  # samples held because the plant was off the model's manifold
 
     def reset(self, scenario: Scenario) -> None:
         """Build (once per process) the problem for the episode's shaping bounds and start a new episode."""
@@ -335,6 +397,9 @@ class MPC:
         self._cmd.reset(scenario, float(swing.model.opt.timestep), 10.0)
         bounds = self._cmd.limits
         self._problem = problem(self.settings, bounds, scenario.limits == "hardware")
+        hw = scenario.limits == "hardware"
+        self._finals = (problem(self.settings, bounds, hw, self.settings.final_horizon_s),
+                        problem(self.settings, bounds, hw, self.settings.mismatch_horizon_s))
         self._reset_episode(scenario.duration_s)
 
     # ------------------------------------------------------------------ measurement
@@ -344,58 +409,107 @@ class MPC:
         cs = self._problem.compact
         return np.array([float(q[Q2]), measured_momentum(cs.row, q, qdot) / cs.m22_home, r5, r7, v5, v7])
 
+    def off_model(self, q: np.ndarray, qdot: np.ndarray) -> bool:
+        """Whether the swing has left the plane the problem models: a suspension hinge other than q2's
+        (q1 about z, q3 about x) off zero by more than ``model_tol``.  In the sweep's families other than
+        the push they stay within 0.004 rad; a 50 N s push on the platform turns them by 0.2-1.0 rad
+        within half a second (docs/mpc.md).  ``qdot`` is not used: a bound on their speed also held the
+        elbows under torque noise (5 N m turns them at 0.5 rad/s), and did worse in the sweep."""
+        tol = self.settings.model_tol
+        return bool(abs(q[Q1]) > tol or abs(q[Q3]) > tol)
+
     # ------------------------------------------------------------------ one solve
     def _solve(self, k: int, x0: np.ndarray) -> None:
-        """Re-plan at node ``k`` from ``x0``; a failed or late solve keeps the previous plan."""
-        prob = self._problem
-        assert prob is not None
+        """Re-plan at node ``k`` from ``x0``; a failed or late solve keeps the previous plan.
+
+        Once the episode's end lies within ``final_horizon_s`` the final swing's problem takes over; at
+        that switch both signs are solved from two guesses (the plan so far and a pumping rollout), and
+        the best is kept."""
+        assert self._problem is not None and self._finals is not None
         st = self.settings
-        H = st.H
         t = k * st.interval_s
         remaining = int(round((self._T - t) / st.interval_s))
-        end_node = remaining if remaining <= H else None
+        self._record_prediction(k, x0)
+        final_prob = self._finals[0] if self.model_predicts() else self._finals[1]
+        final = remaining <= final_prob.settings.H
+        prob = final_prob if final else self._problem
+        end_node = remaining if final else None
+        switching = final and self._sign is None
         lam = None
-        if self._w is None:
-            w0 = prob.rollout_guess(x0)
-        else:  # the previous solution and its multipliers shifted to this node, the last node repeated
-            s = min(k - self._plan_start, H)
-            w0 = prob.shift_w(self._w, s)
-            if self._lam is not None:
-                lam = (prob.shift_w(np.array(self._lam[0]).ravel(), s), prob.shift_g(np.array(self._lam[1]).ravel(), s))
-        signs = [self._sign] if end_node is None or self._sign is not None else [1.0, -1.0]
-        best: tuple[float, np.ndarray, bool, dict[str, Any], tuple[Any, Any], float] | None = None
-        for sign in signs:
-            t0 = time.perf_counter()
-            w, value, ok, stats, lam_new = prob.solve(w0, x0, end_node, sign or 0.0, lam,
-                                                  prob.final_solver if len(signs) > 1 else None)
-            wall = time.perf_counter() - t0
-            self._solve_s.append(wall)
-            self._iterations.append(int(stats.get("iter_count", -1)))
-            late = wall > st.budget_s * (FINAL_FACTOR if len(signs) > 1 else 1) \
-                or stats.get("return_status") == "Maximum_WallTime_Exceeded"
-            if late:
-                self._over_budget += 1
-            elif not ok:
-                self._failures += 1
-            elif not stats["converged"]:
-                self._unconverged += 1
-            if ok and not late and (best is None or value > best[0]):
-                best = (value, w, ok, stats, lam_new, sign or 0.0)
+        guesses = []
+        if self._w is None or self._w_prob is None:
+            guesses.append(prob.rollout_guess(x0))
+        else:  # the previous solution (and, on the same problem, its multipliers) shifted to this node
+            s = k - self._plan_start
+            X, U = self._w_prob.split(self._w)
+            X, U = _shifted(X, min(s, len(U))), _shifted(U, min(s, len(U)))
+            guesses.append(prob.join(_fitted(X, prob.settings.H + 1), _fitted(U, prob.settings.H)))
+            if self._lam is not None and self._w_prob is prob and s < prob.settings.H:
+                lam = (prob.shift_w(np.array(self._lam[0]).ravel(), s),
+                       prob.shift_g(np.array(self._lam[1]).ravel(), s))
+        if switching and self._w is not None:
+            guesses.append(prob.rollout_guess(x0))
+        signs = [1.0, -1.0] if switching else [self._sign or 0.0]
+        solver = prob.final_solver if switching else None
+        best: tuple[float, np.ndarray, tuple[Any, Any], float] | None = None
+        for i, w0 in enumerate(guesses):
+            for sign in signs:
+                found = self._attempt(prob, w0, x0, end_node, sign, lam if i == 0 else None, solver, switching)
+                if found is not None and (best is None or found[0] > best[0]):
+                    best = (*found, sign)
         if best is None:  # every solve failed: the previous plan plays on (the first: the rollout guess)
             if self._U is None:
-                self._w = w0
-                self._U = prob.split(w0)[1] * prob.bounds[3]
+                self._w, self._w_prob, self._lam = guesses[0], prob, None
+                self._U = prob.split(guesses[0])[1] * prob.bounds[3]
                 self._plan_start = k
             return
-        _, w, _, _, lam, sign = best
-        if end_node is not None and self._sign is None:
+        _, w, lam, sign = best
+        if switching:
             self._sign = sign
-        self._w, self._lam, self._plan_start = w, lam, k
+        self._w, self._w_prob, self._lam, self._plan_start = w, prob, lam, k
         X, U = prob.split(w)
         self._U = U * prob.bounds[3]
         if len(self._predictions) < len(PREDICTION_FRACTIONS) and \
                 t >= PREDICTION_FRACTIONS[len(self._predictions)] * self._T - 1e-9:
             self._predictions.append({"t_s": t, "interval_s": st.interval_s, "q2_rad": X[:, 0].tolist()})
+
+    def _record_prediction(self, k: int, x0: np.ndarray) -> None:
+        """The current plan's prediction of ``q2`` at node ``k`` against the measured one, and the swing's motion
+        since the plan's start."""
+        if self._w is None or self._w_prob is None or self._U is None:
+            return
+        X = self._w_prob.split(self._w)[0]
+        j = k - self._plan_start
+        if 0 < j < len(X):
+            self._pred_err += abs(float(x0[0]) - float(X[j, 0]))
+            self._pred_move += abs(float(x0[0]) - float(X[0, 0]))
+
+    def model_predicts(self) -> bool:
+        """Whether the model has predicted the swing well so far: the summed prediction errors of ``q2`` at the
+        solves at most ``prediction_tol`` of the swing's summed motion (none yet: it has).  Nominally the ratio
+        is 0.002-0.004; with a cable 0.75 times as long 0.05-0.07 (docs/mpc.md)."""
+        return self._pred_err <= self.settings.prediction_tol * self._pred_move or self._pred_move == 0.0
+
+    def _attempt(self, prob: RecedingHorizon, w0: np.ndarray, x0: np.ndarray, end_node: int | None, sign: float,
+                 lam: tuple[Any, Any] | None, solver: Any, switching: bool) -> tuple[float, np.ndarray,
+                                                                                  tuple[Any, Any]] | None:
+        """One solve, counted in the episode's record: ``(value, w, multipliers)``, or ``None`` where it failed
+        or ran late."""
+        st = self.settings
+        t0 = time.perf_counter()
+        w, value, ok, stats, lam_new = prob.solve(w0, x0, end_node, sign, lam, solver)
+        wall = time.perf_counter() - t0
+        self._solve_s.append(wall)
+        self._iterations.append(int(stats.get("iter_count", -1)))
+        late = wall > st.budget_s * (FINAL_FACTOR if switching else 1) \
+            or stats.get("return_status") == "Maximum_WallTime_Exceeded"
+        if late:
+            self._over_budget += 1
+        elif not ok:
+            self._failures += 1
+        elif not stats["converged"]:
+            self._unconverged += 1
+        return (value, w, lam_new) if ok and not late else None
 
     def __call__(self, t: float, q: np.ndarray, qdot: np.ndarray) -> dict[str, tuple[float, float]]:
         if self._problem is None:
@@ -403,10 +517,14 @@ class MPC:
         st = self.settings
         pred = self._cmd.predict(q)
         k = int(math.floor(t / st.interval_s + 1e-9))
-        if k != self._node:
+        if self.off_model(q, qdot):  # hold; the plan no longer describes the plant: the next interval re-plans
+            self._off_model_steps += 1
+            self._U = None
+            return self._cmd.step(pred, None, None)
+        if k != self._node:  # solves start at interval boundaries only (sensor noise cannot start one a sample)
             self._node = k
             if k * st.interval_s < self._T - 1e-9 and (self._U is None or (k - self._plan_start) % st.shift == 0
-                                                       or k - self._plan_start >= st.H):
+                                                       or k - self._plan_start >= len(self._U)):
                 self._solve(k, self.measure(q, qdot, *pred))
         j = k - self._plan_start
         if self._U is None or not 0 <= j < len(self._U) or k * st.interval_s >= self._T - 1e-9:
@@ -422,6 +540,9 @@ class MPC:
                 "solve_s_total": float(s.sum()), "iterations_mean": float(np.mean(self._iterations))
                 if self._iterations else float("nan"),
                 "failures": self._failures, "unconverged": self._unconverged, "over_budget": self._over_budget,
+                "functions": self._problem.functions if self._problem is not None else "",
+                "off_model_s": self._off_model_steps * self._cmd.dt,
+                "prediction_ratio": self._pred_err / self._pred_move if self._pred_move else 0.0,
                 "predictions": list(self._predictions)}
 
 
