@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.labs.solutions import needs_solutions
 from tests.support.labs import LAB_NUMBERS
 from workbench.cli.main import main
 from workbench.labs import LABS
@@ -46,28 +47,58 @@ def test_starter_runs_in_quick_mode_with_its_exercises_open(number: int, tmp_pat
         assert not _our_kernels()  # the check shut its kernel down: a course's machine does not collect them
 
 
+def _full_run_outputs(lab, folder: Path) -> dict[Path, bytes]:
+    """Stand-ins for what a full run of ``lab`` left in ``folder`` (each of ``lab.outputs``): ``{file: content}``."""
+    planted = {}
+    for name in lab.outputs:
+        path = folder / name
+        target = path if path.suffix else path / "full-run.txt"  # a file (validate.json) or a folder (compare/)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(b"a full run's output, not to be overwritten by a quick one\n")
+        planted[target] = target.read_bytes()
+    return planted
+
+
+def _assert_quick_beside_full(lab, folder: Path, planted: dict[Path, bytes]) -> None:
+    """The full run's outputs are as they were; the quick run wrote its own, beside them."""
+    for target, content in planted.items():
+        assert target.read_bytes() == content, f"a quick check overwrote {target}"
+        if target.parent != folder:  # a full run's folder (compare/): the quick run added nothing to it
+            assert [p.name for p in target.parent.iterdir()] == [target.name]
+    for name in lab.outputs:
+        assert (folder / lab.output(name, quick=True)).exists(), f"the quick run wrote no {lab.output(name, True)}"
+
+
+@needs_solutions
 @pytest.mark.parametrize("number", [1, 2, 4])
 def test_solution_passes_the_check_in_quick_mode(number: int, tmp_path) -> None:
     lab = LABS[number]
     start(lab, tmp_path, solution=True)
+    planted = _full_run_outputs(lab, tmp_path)
     report = check(lab, tmp_path, quick=True)
     assert report.passed, "\n".join(report.lines())
     assert report.exit_code == 0 and report.execution.wall_s < 45.0
+    _assert_quick_beside_full(lab, tmp_path, planted)
 
 
+@needs_solutions
 def test_lab3_starter_with_the_solution_reference_passes(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
     """The walk-through: start lab 3, copy the solution's reference in, check (the solution notebook
-    differs from the starter only in its written answers)."""
+    differs from the starter only in its written answers); a full run's compare/ is left as it was."""
     lab = LABS[3]
     assert main(["lab", "start", "3", str(tmp_path)]) == 0
     shutil.copy(lab.solution_files / "my_reference.py", tmp_path / "my_reference.py")
+    planted = _full_run_outputs(lab, tmp_path)
     capsys.readouterr()
     assert main(["lab", "check", "3", str(tmp_path), "--quick", "--json", str(tmp_path / "check.json")]) == 0
     out = capsys.readouterr().out
     assert "PASS  3.1" in out and "of the optimum" in out and "the bar is 50 %" in out
     assert json.loads((tmp_path / "check.json").read_text())["passed"] is True
+    _assert_quick_beside_full(lab, tmp_path, planted)
+    assert (tmp_path / "compare-quick" / "metrics.json").is_file()
 
 
+@needs_solutions
 def test_a_cell_that_raises_is_named_in_one_line(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
     lab = LABS[2]
     start(lab, tmp_path, solution=True)
@@ -86,6 +117,7 @@ def test_a_cell_that_raises_is_named_in_one_line(tmp_path, capsys: pytest.Captur
 
 
 @pytest.mark.slow
+@needs_solutions
 @pytest.mark.parametrize("number", LAB_NUMBERS)
 def test_solution_passes_the_full_check(number: int, tmp_path) -> None:
     lab = LABS[number]

@@ -1,10 +1,11 @@
 """The lab notebooks (:mod:`workbench.labs.notebook`): starter and solution differ only in the exercise cells;
-no notebook is kept in the labs folder."""
+no notebook is kept in the labs folder, and no solution: those are in the instructor folder."""
 
 from __future__ import annotations
 
 import pytest
 
+from tests.labs.solutions import needs_solutions
 from tests.support.labs import LAB_NUMBERS
 from workbench.labs import LABS, LABS_DIR
 from workbench.labs.notebook import EXERCISE_TAG, PARAMETERS_TAG, read_source
@@ -19,6 +20,7 @@ def _exercise(cell) -> str | None:
     return cell.metadata.get("exercise") if EXERCISE_TAG in cell.metadata.get("tags", []) else None
 
 
+@needs_solutions
 @pytest.mark.parametrize("number", LAB_NUMBERS)
 def test_starter_and_solution_differ_only_in_the_exercise_cells(number: int) -> None:
     lab = LABS[number]

@@ -9,13 +9,17 @@
    and after it are still checked), but the first such cell is reported in one line.
 3. Each exercise's check (:mod:`workbench.labs.lab1` ...) compares the answers with the
    workbench's own measurement, made in this process: pass, fail (the measured value and the
-   bar) or open (not answered yet).
+   bar; a prediction's fail line gives no value) or open (not answered yet).  What replays the
+   student's own code (lab 3's reference) runs it as the notebook did: in the student's folder,
+   under the same time limit of a cell (:mod:`workbench.labs.replay`).
+
+``--quick`` runs write their outputs beside a full run's (``compare-quick/`` beside
+``compare/``: :attr:`~workbench.labs.types.Lab.outputs`), never over them.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import sys
 import tempfile
 import time
@@ -25,8 +29,8 @@ from typing import Any
 
 from workbench.errors import UsageError
 from workbench.labs.notebook import PARAMETERS_TAG, cell_label, tags
+from workbench.labs.replay import workbench_env
 from workbench.labs.types import Context, Exercise, Lab, Open, Outcome, Wrong
-from workbench.paths import PROJECT_ROOT
 
 ANSWERS_TAG = "workbench-lab-answers"
 INJECTED_TAG = "injected-parameters"
@@ -54,6 +58,7 @@ class Execution:
     problem: CellProblem | None
     wall_s: float
     collected: bool = True  # the answers cell ran
+    notebook: Any = None  # the run's copy, executed (with its outputs): lab grade's feedback page
 
 
 @dataclass
@@ -168,6 +173,11 @@ def _error_line(output: Any, cell: Any) -> str:
     return f"line {n}"
 
 
+def cell_limit(lab: Lab, timeout_s: float | None = None) -> float:
+    """The time limit of one cell [s]: ``timeout_s`` (``--timeout``), else the lab's; the checks' replays get it too."""
+    return float(timeout_s if timeout_s is not None else lab.timeout_s)
+
+
 def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -> Execution:
     """Run the notebook at ``path`` (its folder the working folder) and collect its answers."""
     import nbformat
@@ -178,7 +188,7 @@ def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -
         nb = nbformat.read(str(path), as_version=4)
     except Exception as exc:  # not JSON, not a notebook: say so in one line
         raise UsageError(f"{path} is not a readable notebook: {' '.join(str(exc).split())[:200]}") from None
-    limit = float(timeout_s if timeout_s is not None else lab.timeout_s)
+    limit = cell_limit(lab, timeout_s)
     with tempfile.TemporaryDirectory(prefix="workbench-lab-") as tmp_s:
         tmp = Path(tmp_s)
         answers_path = tmp / "answers.json"
@@ -196,8 +206,7 @@ def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -
         problem: CellProblem | None = None
         t0 = time.perf_counter()
         # the kernel imports this very workbench (not another checkout an editable install may point at)
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-            p for p in (str(PROJECT_ROOT), os.environ.get("PYTHONPATH", "")) if p)}
+        env = workbench_env()
         with (tmp / "kernel.log").open("w") as log:
             try:
                 # cleanup_kc: the kernel is shut down at the end (with a kernel manager passed in it is not by default)
@@ -220,7 +229,7 @@ def execute(path: Path, lab: Lab, quick: bool, timeout_s: float | None = None) -
         problem = problem or _first_error(run)
         collected = answers_path.is_file()
         answers = json.loads(answers_path.read_text()) if collected else {}
-    return Execution(answers, problem, wall, collected)
+    return Execution(answers, problem, wall, collected, run)
 
 
 # --------------------------------------------------------------------------- the checks
@@ -254,7 +263,7 @@ def check(lab: Lab, folder: str | Path, quick: bool = False, timeout_s: float | 
     execution = execute(nb, lab, quick, timeout_s)
     report = Report(lab, nb, quick, execution)
     t0 = time.perf_counter()
-    ctx = Context(execution.answers, nb.parent.resolve(), quick)
+    ctx = Context(execution.answers, nb.parent.resolve(), quick, timeout_s=cell_limit(lab, timeout_s))
     for exercise in lab.exercises:
         if not execution.collected:
             report.results.append((exercise, Outcome("open", "not checked: the notebook's answers could not be "

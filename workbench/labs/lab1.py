@@ -3,7 +3,8 @@
 The checks compare the student's numbers with the workbench's own measurements, made here in
 the checker's process: the simulated small-oscillation period (``simulated_period``), the
 linearised swing mode (``linearise``), and, at the pose the student chose, both again
-(:class:`~workbench.labs.tools.PosedEpisode`).
+(:class:`~workbench.labs.tools.PosedEpisode`).  Exercise 1.4 is a prediction: its check shows the
+simulated period only once the prediction is within the bar, and so does 1.5's (the same number).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from workbench.labs.types import Context, Exercise, Lab, Outcome, Wrong
+from workbench.labs.types import Context, Exercise, Lab, Open, Outcome, Wrong
 
 #: bars (relative): numbers the workbench reports, the pendulum estimate, the prediction at the new pose
 BAR_READ = 1e-4
@@ -121,21 +122,42 @@ def check_pendulum(ctx: Context) -> Outcome:
                          f"{home['period_sim_s']:.4f} s (bar {100 * BAR_LINEAR:g} %)")
 
 
+def _prediction_error(ctx: Context, posed: dict[str, float]) -> float | None:
+    """How far (relative) the prediction is from the workbench's simulation; ``None`` where it is not usable yet."""
+    try:
+        return _rel(ctx.number("T_predicted_s"), posed["period_sim_s"])
+    except (Open, Wrong):
+        return None
+
+
 def check_prediction(ctx: Context) -> Outcome:
+    """A prediction: the value predicted is shown only once the prediction is within the bar.
+
+    A failing line gives neither the simulated period nor how far off, nor the direction (any of
+    them would let a student home in on the answer by resubmitting); the change from home it
+    must reach is a property of the pose, said as a bar only.
+    """
     ctx.need("POSE", "T_predicted_s")
     q5, q7 = _pose(ctx)
     T = ctx.number("T_predicted_s")
     posed, home = _posed(ctx, q5, q7), _home(ctx)
-    err = _rel(T, posed["period_sim_s"])
     change = posed["period_sim_s"] / home["period_sim_s"] - 1.0
-    ok = err <= BAR_PREDICTION and abs(change) >= MIN_PERIOD_CHANGE
-    return Outcome.judge(ok, f"at q5 = {q5:g}, q7 = {q7:g} you predicted {T:.4f} s, the workbench simulates "
-                         f"{posed['period_sim_s']:.4f} s: {100 * err:.3g} % apart (bar {100 * BAR_PREDICTION:g} %); "
-                         f"the pose moves the period by {100 * change:+.2f} % (bar: at least "
-                         f"{100 * MIN_PERIOD_CHANGE:g} % either way)")
+    if abs(change) < MIN_PERIOD_CHANGE:
+        return Outcome("fail", f"at q5 = {q5:g}, q7 = {q7:g} the period moves by less than the "
+                       f"{100 * MIN_PERIOD_CHANGE:g} % the exercise asks for: choose a pose further from home "
+                       "(your prediction is not graded at this pose)")
+    err = _rel(T, posed["period_sim_s"])
+    if err > BAR_PREDICTION:
+        return Outcome("fail", f"at q5 = {q5:g}, q7 = {q7:g} your prediction {T:.4f} s is off by more than the bar "
+                       f"of {100 * BAR_PREDICTION:g} % (the workbench's value is shown once it is within the bar)")
+    return Outcome("pass", f"at q5 = {q5:g}, q7 = {q7:g} you predicted {T:.4f} s, the workbench simulates "
+                   f"{posed['period_sim_s']:.4f} s: {100 * err:.3g} % apart (bar {100 * BAR_PREDICTION:g} %); "
+                   f"the pose moves the period by {100 * change:+.2f} % (bar: at least "
+                   f"{100 * MIN_PERIOD_CHANGE:g} % either way)")
 
 
 def check_simulated(ctx: Context) -> Outcome:
+    """The simulation of 1.4's pose; the workbench's period is not shown while 1.4's prediction misses its bar."""
     ctx.need("POSE", "T_simulated_s", "period_change")
     q5, q7 = _pose(ctx)
     T = ctx.number("T_simulated_s")
@@ -143,15 +165,21 @@ def check_simulated(ctx: Context) -> Outcome:
     posed, home = _posed(ctx, q5, q7), _home(ctx)
     truth = "shorter" if posed["period_sim_s"] < home["period_sim_s"] else "longer"
     ok = _rel(T, posed["period_sim_s"]) <= BAR_SIMULATED and said == truth
-    return Outcome.judge(ok, f"you simulated {T:.5f} s and call it {said}; the workbench simulates "
-                         f"{posed['period_sim_s']:.5f} s, {truth} than at home ({home['period_sim_s']:.5f} s) "
-                         f"(bar: within {100 * BAR_SIMULATED:g} %, the direction right)")
+    err = _prediction_error(ctx, posed)
+    if ok or (err is not None and err <= BAR_PREDICTION):
+        return Outcome.judge(ok, f"you simulated {T:.5f} s and call it {said}; the workbench simulates "
+                             f"{posed['period_sim_s']:.5f} s, {truth} than at home ({home['period_sim_s']:.5f} s) "
+                             f"(bar: within {100 * BAR_SIMULATED:g} %, the direction right)")
+    return Outcome("fail", f"you simulated {T:.5f} s and call it {said}: not within {100 * BAR_SIMULATED:g} % of "
+                   "the workbench's simulation with the direction right (its value is shown once your "
+                   "prediction, 1.4, is within its bar)")
 
 
 LAB = Lab(
     number=1, slug="1_plant", title="The plant",
     summary="swing period from validate, python-control linearisation, the pendulum, and how the arm's pose moves it",
     settings=("QUICK",),
+    outputs=("validate.json",),
     exercises=(
         Exercise("1.1", "what validate says", ("T_validate_s", "total_mass_kg"), check_validate),
         Exercise("1.2", "the linearised swing mode", ("T_linear_s", "zeta_swing"), check_linear),

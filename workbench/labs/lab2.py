@@ -117,6 +117,11 @@ def check_leakage(ctx: Context) -> Outcome:
                          "below 1e-9 of it: rounding)")
 
 
+def grade_settings(quick: bool) -> dict[str, Any]:
+    """What ``lab grade`` fixes whatever the notebook says: the handout's sweep for the mode."""
+    return {"SWEEP": {**DEFAULT_SWEEP, "duration_s": 3.0 if quick else DEFAULT_SWEEP["duration_s"]}}
+
+
 LAB = Lab(
     number=2, slug="2_hierarchy", title="The hierarchy",
     summary="null-space projection and cross-coupling compensation off and on; task-1 error under an elbow sweep "

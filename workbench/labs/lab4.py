@@ -1,6 +1,8 @@
 """Lab 4, learning against optimisation: a short SAC run beside the optimum, and robustness to model mismatch.
 
-The checker replays, in its own process, the policy the notebook trained (the file it names),
+The checker replays the policy the notebook trained (the file it names:
+``runs/lab4/policy/policy.zip``, in quick mode ``runs/lab4-quick/...``; the file is loaded in a
+child process only, the plant simulated in the checker's: :mod:`workbench.labs.replay`),
 the shipped policy and the optimum on the nominal plant, and the study's references on the
 perturbed plants (the platform's mass scaled in a copy of the MJCF, the controller and the
 references keeping the nominal model: :func:`workbench.labs.tools.mismatch_episode`).
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from workbench.labs.types import Context, Exercise, Lab, Outcome, Wrong
 
@@ -32,6 +35,23 @@ def _peak(spec: str, model: str | None = None, **options: object) -> float:
     if tr.status != "ok":
         raise Wrong(f"{spec} ended {tr.status} ({tr.reason}) in the checker's replay")
     return float(abs(tr.q[:, 1]).max())
+
+
+def _students_policy_peak(ctx: Context, path: Path) -> float:
+    """Peak |q2| of the student's policy on the nominal plant: the policy file is loaded (unpickled) in a child.
+
+    The plant runs here; the child, in the student's folder, holds the ``sac`` reference built on
+    the student's ``policy.zip`` and answers each call as plain numbers
+    (:func:`workbench.labs.replay.replay_scenarios`): the student's file is never loaded in the
+    checker's process.
+    """
+    from workbench.labs.replay import replay_scenarios
+    from workbench.scenario import Scenario
+
+    row = replay_scenarios("sac", [Scenario(q2_0=Q2_0)], ctx.folder, ctx.timeout_s, options={"policy": str(path)})[0]
+    if row["status"] != "ok" or row["peak"] is None:
+        raise Wrong(f"sac with {path.name} ended {row['status']} in the checker's replay")
+    return float(row["peak"])
 
 
 def _optimum(ctx: Context) -> float:
@@ -88,7 +108,7 @@ def check_training(ctx: Context) -> Outcome:
     short, shipped = ctx.number("gap_short"), ctx.number("gap_shipped")
     path = policy_file(ctx)
     best = _optimum(ctx)
-    ref_short = ctx.memo(("sac", str(path)), lambda: _peak("sac", policy=str(path))) / best
+    ref_short = ctx.memo(("sac", str(path)), lambda: _students_policy_peak(ctx, path)) / best
     ref_shipped = ctx.memo("sac-shipped", lambda: _peak("sac")) / best
     ok = abs(short / ref_short - 1.0) <= BAR and abs(shipped / ref_shipped - 1.0) <= BAR
     return Outcome.judge(ok, f"your short run's gap {short:.3f}, the shipped policy's {shipped:.3f}; the checker's "
@@ -124,10 +144,35 @@ def check_study(ctx: Context) -> Outcome:
                          f"nominal: {shown} (over platform-mass scales {', '.join(f'{s:g}' for s in scales(ctx))})")
 
 
+def grade_settings(quick: bool) -> dict[str, Any]:
+    """What ``lab grade`` fixes whatever the notebook says: the handout's scales and the run's own policy file."""
+    run = "runs/lab4-quick" if quick else "runs/lab4"
+    return {"MASS_SCALES": [1.0, 2.0] if quick else [0.5, 1.0, 1.5, 2.0], "POLICY_FILE": f"{run}/policy/policy.zip"}
+
+
+def grade(ctx: Context, key: dict[str, Any], answers: dict[str, Any]) -> dict[str, Any]:
+    """``lab grade``'s flags: settings the notebook changed; a policy file that is the shipped one, byte for byte."""
+    import hashlib
+
+    from workbench.labs.integrity import Flag
+    from workbench.paths import SAC_DIR
+
+    DEFAULT_POLICY = SAC_DIR / "policy.zip"  # the shipped policy (baselines.sac.reference's default)
+
+    flags = [Flag("settings-changed", f"the notebook sets {n} = {answers[n]!r}; the grade uses {v!r}")
+             for n, v in grade_settings(ctx.quick).items() if n in answers and answers[n] != v]
+    mine = ctx.folder / grade_settings(ctx.quick)["POLICY_FILE"]
+    if mine.is_file() and DEFAULT_POLICY.is_file() and (
+            hashlib.sha256(mine.read_bytes()).digest() == hashlib.sha256(DEFAULT_POLICY.read_bytes()).digest()):
+        flags.append(Flag("copy-shipped", f"{mine.name} is the shipped policy ({DEFAULT_POLICY.name}), byte for byte"))
+    return {"flags": flags}
+
+
 LAB = Lab(
     number=4, slug="4_learning", title="Learning against optimisation",
     summary="a short SAC run against the optimum; each reference under model mismatch (the platform's mass)",
     settings=("QUICK", "MASS_SCALES", "POLICY_FILE"),
+    outputs=("runs/lab4",),
     exercises=(
         Exercise("4.1", "a short SAC run against the optimum", ("POLICY_FILE", "gap_short", "gap_shipped"),
                  check_training),

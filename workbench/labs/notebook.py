@@ -1,13 +1,15 @@
 """The labs' notebooks: read from their plain-text source (jupytext py:percent), started in a student's folder.
 
-The ``.py`` is the source of truth (``labs/N_slug/starter.py``); the ``.ipynb`` a student opens
-is generated from it by :func:`start`, never kept in git.  Cells carry their role in their
+The ``.py`` is the source of truth (``labs/N_slug/starter.py``; the solved one in the instructor
+folder, ``instructor/labs/N_slug/solution.py``); the ``.ipynb`` a student opens is generated from it
+by :func:`start`, never kept in git.  Cells carry their role in their
 metadata: ``tags=["parameters"]`` (the ``QUICK`` switch the checker sets), ``tags=["exercise"]``
 with ``exercise="1.2"`` (what the student fills in).
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -55,10 +57,20 @@ def cell_label(cell: Any) -> str:
     return first if len(first) <= 60 else first[:57] + "..."
 
 
-def student_files(lab: Lab, solution: bool = False) -> dict[str, Path | str]:
-    """What ``lab start`` writes: ``{name: source file or generated text}`` (the notebook first)."""
-    files: dict[str, Path | str] = {lab.notebook_name: notebook_text(lab.solution if solution else lab.starter)}
-    for folder in (lab.starter_files, lab.solution_files) if solution else (lab.starter_files,):
+def student_files(lab: Lab, solution: bool = False,
+                  instructor: str | os.PathLike[str] | None = None) -> dict[str, Path | str]:
+    """What ``lab start`` writes: ``{name: source file or generated text}`` (the notebook first).
+
+    ``solution``: the solved notebook and files, from the instructor folder (``instructor``, else
+    :func:`~workbench.labs.types.instructor_dir`'s default); a one-line :class:`UsageError` without one.
+    """
+    if solution:
+        source = lab.solution_source(instructor)
+        folders = (lab.starter_files, lab.instructor_folder(instructor) / "solution_files")
+    else:
+        source, folders = lab.starter, (lab.starter_files,)
+    files: dict[str, Path | str] = {lab.notebook_name: notebook_text(source)}
+    for folder in folders:
         if folder.is_dir():
             for f in sorted(folder.iterdir()):
                 if f.is_file() and not f.name.startswith(".") and f.suffix != ".pyc":
@@ -66,18 +78,20 @@ def student_files(lab: Lab, solution: bool = False) -> dict[str, Path | str]:
     return files
 
 
-def start(lab: Lab, folder: str | Path, solution: bool = False) -> list[Path]:
+def start(lab: Lab, folder: str | Path, solution: bool = False,
+          instructor: str | os.PathLike[str] | None = None) -> list[Path]:
     """Write lab ``lab``'s notebook and starter files into ``folder`` (made if missing); returns the paths.
 
     Refuses (one-line :class:`UsageError`, nothing written) when any of them exists: a
-    student's work is never overwritten.  ``solution``: the solved notebook and files (teachers, tests).
+    student's work is never overwritten.  ``solution``: the solved notebook and files (teachers,
+    tests), from the instructor folder (``instructor`` or the default, :func:`student_files`).
     """
     from workbench.io import atomic_write_text
 
     dest = Path(folder)
     if dest.exists() and not dest.is_dir():
         raise UsageError(f"{str(dest)!r} is a file: expected a folder for the lab")
-    files = student_files(lab, solution)
+    files = student_files(lab, solution, instructor)
     there = [name for name in files if (dest / name).exists() or (dest / name).is_symlink()]
     if there:
         raise UsageError(f"{dest / there[0]} already exists: lab start never overwrites a student's work "

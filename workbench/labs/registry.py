@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from workbench.errors import UsageError
-from workbench.labs import lab1, lab2, lab3, lab4
+from workbench.labs import lab1, lab2, lab3, lab4, lab5
 from workbench.labs.types import Lab
 
-LABS: dict[int, Lab] = {lab.number: lab for lab in (lab1.LAB, lab2.LAB, lab3.LAB, lab4.LAB)}
+LABS: dict[int, Lab] = {lab.number: lab for lab in (lab1.LAB, lab2.LAB, lab3.LAB, lab4.LAB, lab5.LAB)}
 
 
 def get(number: int) -> Lab:

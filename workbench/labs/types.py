@@ -8,17 +8,48 @@ and the workbench's own measurement, computed in the checker's process.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from workbench.errors import UsageError
 from workbench.paths import PROJECT_ROOT
 
-#: where the labs' sources live (``labs/N_slug/starter.py`` ...)
+#: where the labs' handouts live (``labs/N_slug/starter.py``, ``starter_files/``): what a student gets
 LABS_DIR = PROJECT_ROOT / "labs"
+#: the teacher's folder (``instructor/labs/N_slug/solution.py``, ``solution_files/``): kept apart, never handed out
+INSTRUCTOR_DIR = PROJECT_ROOT / "instructor"
+#: the environment variable naming another instructor folder
+INSTRUCTOR_ENV = "WORKBENCH_INSTRUCTOR"
+#: a cell's time limit in a check when the lab sets none [s]
+DEFAULT_TIMEOUT_S = 300.0
 #: what a check can find: passed, failed (with the measured value and the bar), not yet answered
 STATUSES = ("pass", "fail", "open")
+
+
+def instructor_dir(given: str | os.PathLike[str] | None = None) -> Path:
+    """The instructor folder: ``given``, else ``$WORKBENCH_INSTRUCTOR``, else ``instructor/`` at the repository root.
+
+    A one-line :class:`UsageError` where it is not there (or holds no ``labs/``), naming the
+    folder looked for and how to give one.
+    """
+    env = os.environ.get(INSTRUCTOR_ENV, "").strip()
+    if given is not None:
+        where, how = Path(given), "--instructor"
+    elif env:
+        where, how = Path(env), INSTRUCTOR_ENV
+    else:
+        where, how = INSTRUCTOR_DIR, ""
+    if (where / "labs").is_dir():
+        return where
+    if not how:
+        raise UsageError(f"the solutions are not in this copy: no instructor folder {where} (the teacher's, with "
+                         f"labs/N_*/solution.py; it is not handed out); give its path with --instructor PATH or "
+                         f"{INSTRUCTOR_ENV}=PATH")
+    what = "does not exist" if not where.exists() else f"is not an instructor folder (it has no {where / 'labs'})"
+    raise UsageError(f"{how} {str(where)!r} {what}: expected the teacher's folder holding labs/N_*/solution.py")
 
 
 class Open(Exception):  # noqa: N818 - a state of an answer, not an error
@@ -31,23 +62,29 @@ class Wrong(Exception):  # noqa: N818
 
 @dataclass(frozen=True)
 class Outcome:
-    """What the check of one exercise found: ``status`` and one line saying the measured value and the bar."""
+    """What the check of one exercise found: ``status`` and one line saying the measured value and the bar.
+
+    ``value`` and ``bar``: the measured number and its bar where the check has one number to
+    grade by (``lab grade``'s CSV columns; ``None``: the line says it all).
+    """
 
     status: str
     text: str
+    value: float | None = None
+    bar: float | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
             raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
 
     @classmethod
-    def judge(cls, ok: bool, text: str) -> Outcome:
-        return cls("pass" if ok else "fail", text)
+    def judge(cls, ok: bool, text: str, value: float | None = None, bar: float | None = None) -> Outcome:
+        return cls("pass" if ok else "fail", text, value, bar)
 
 
 @dataclass
 class Context:
-    """What a check reads: the notebook's answers, the lab's folder, quick mode, and a shared memo.
+    """What a check reads: the notebook's answers, the lab's folder, quick mode, a cell's time limit, a shared memo.
 
     ``memo(key, fn)`` computes the workbench's own measurement once per check run (several
     exercises compare against the same simulation).
@@ -57,6 +94,8 @@ class Context:
     folder: Path
     quick: bool = False
     cache: dict[Any, Any] = field(default_factory=dict)
+    #: the limit of one notebook cell in this check [s]; a replay of the student's code gets the same
+    timeout_s: float = DEFAULT_TIMEOUT_S
 
     def memo(self, key: Any, fn: Callable[[], Any]) -> Any:
         if key not in self.cache:
@@ -107,7 +146,10 @@ class Lab:
     """One lab: its notebook (from ``starter.py``), the files a student starts with, the solution, the checks.
 
     ``settings``: notebook variables the checks read besides the answers (the parameters a
-    student may change, e.g. the sweep); ``timeout_s``: the default limit of one cell in a check.
+    student may change, e.g. the sweep); ``timeout_s``: the default limit of one cell in a check;
+    ``outputs``: what a full run of the notebook writes in the student's folder (a quick run writes
+    each under its :func:`quick_output` name instead, never over a full run's).  The solution is in
+    the instructor folder (:func:`instructor_dir`), not beside the starter.
     """
 
     number: int
@@ -116,7 +158,8 @@ class Lab:
     summary: str
     exercises: tuple[Exercise, ...]
     settings: tuple[str, ...] = ("QUICK",)
-    timeout_s: float = 300.0
+    timeout_s: float = DEFAULT_TIMEOUT_S
+    outputs: tuple[str, ...] = ()
 
     @property
     def folder(self) -> Path:
@@ -128,24 +171,39 @@ class Lab:
         return self.folder / "starter.py"
 
     @property
-    def solution(self) -> Path:
-        """The solved notebook's source (kept apart from what a student gets)."""
-        return self.folder / "solution.py"
-
-    @property
     def starter_files(self) -> Path:
         """Files copied beside the notebook (a template to fill in); may not exist."""
         return self.folder / "starter_files"
 
+    def instructor_folder(self, instructor: str | os.PathLike[str] | None = None) -> Path:
+        """This lab's folder in the instructor folder (:func:`instructor_dir`; a :class:`UsageError` without one)."""
+        return instructor_dir(instructor) / "labs" / self.slug
+
+    def solution_source(self, instructor: str | os.PathLike[str] | None = None) -> Path:
+        """The solved notebook's source, from the instructor folder; a one-line :class:`UsageError` where it is not."""
+        path = self.instructor_folder(instructor) / "solution.py"
+        if not path.is_file():
+            raise UsageError(f"{path} does not exist: the instructor folder has no solution of lab {self.number}")
+        return path
+
+    @property
+    def solution(self) -> Path:
+        """:meth:`solution_source` in the default instructor folder."""
+        return self.solution_source()
+
     @property
     def solution_files(self) -> Path:
-        """The solved versions of :attr:`starter_files`; may not exist."""
-        return self.folder / "solution_files"
+        """The solved versions of :attr:`starter_files`, in the default instructor folder; may not exist."""
+        return self.instructor_folder() / "solution_files"
 
     @property
     def notebook_name(self) -> str:
         """The notebook's file name in a student's folder."""
         return f"lab{self.slug}.ipynb"
+
+    def output(self, name: str, quick: bool) -> str:
+        """Where the notebook writes its output ``name`` (one of :attr:`outputs`) in quick or full mode."""
+        return quick_output(name) if quick else name
 
     def answer_names(self) -> list[str]:
         """Every notebook variable the checks read, each once, in order."""
@@ -159,3 +217,13 @@ class Lab:
         """One line of ``workbench lab list``."""
         n = len(self.exercises)
         return f"{self.number}  {self.title}: {self.summary} ({n} checked exercise{'s' if n != 1 else ''})"
+
+
+def quick_output(name: str) -> str:
+    """The name a quick run gives a notebook's output ``name``: ``-quick`` after its stem.
+
+    ``compare`` -> ``compare-quick``, ``validate.json`` -> ``validate-quick.json``, ``runs/lab4`` ->
+    ``runs/lab4-quick``: beside a full run's output, never over it.
+    """
+    path = Path(name)
+    return str(path.with_name(f"{path.stem}-quick{path.suffix}"))

@@ -49,10 +49,15 @@
 # $$M_{r,00}\,\ddot x + K_{00}\,x = b_5\,\alpha_5 + b_7\,\alpha_7,
 #   \qquad b_5 \approx -6.7,\; b_7 \approx -2.3\ \mathrm{N\,m/rad}.$$
 #
-# The elbows put energy in at the rate $\dot E = \dot x\,(b_5\alpha_5 + b_7\alpha_7)$: to pump, move them
-# *against* the swing's velocity, as much as the limits allow. Two things from lab 1 matter: the period
-# (2.48 s: half a swing is 1.24 s, about the time the rate limit needs to cross from one bound to the
-# other) and the equilibrium's shift when the elbows bend (the swing swings about a moving centre).
+# The elbows put energy in at the rate $\dot E = \dot x\,(b_5\alpha_5 + b_7\alpha_7)$, with both $b_j < 0$:
+# energy goes in while the elbows are **bent** to the side opposite to the swing's velocity ($\alpha_j$ of
+# the opposite sign to $\dot x$). But what you return is not where the elbows are: driven from bound to
+# bound, the rate limit needs about half a swing to cross, so they lag your command by a quarter swing
+# and more. Commanded to the bounds, the sign that pumps is therefore **with** the swing's velocity:
+# `q5 = q7 = +sign(q2_dot)` pumps (from 0.1 rad to 0.41 rad in 15 s), while `-sign(q2_dot)`, against
+# it, damps the swing (0.1 rad down to 0.05 rad). Two things from lab 1 matter: the period (2.48 s:
+# half a swing is 1.24 s, about the time the rate limit needs to cross from one bound to the other) and
+# the equilibrium's shift when the elbows bend (the swing swings about a moving centre).
 #
 # **The optimum** (`baselines/trajopt`): CasADi/IPOPT maximises |q2(15 s)| over the elbow trajectories
 # under the same limits; `workbench compare` divides every reference's peak by the one that declares
@@ -76,6 +81,7 @@ from workbench.sim.runner import Episode
 REFERENCE = "my_reference.py:MyReference"  # the file beside this notebook
 ANGLES = [0.1] if QUICK else [0.1, 0.0, -0.05]  # initial swing angles [rad] (those with a shipped optimum)
 SHIPPED = ["energy", "trajopt"] if QUICK else ["sac", "energy", "trajopt"]
+OUT = "compare-quick" if QUICK else "compare"  # the comparison's folder (a quick run's beside a full run's)
 
 # %% [markdown]
 # ## 3.1 Write it
@@ -86,34 +92,39 @@ SHIPPED = ["energy", "trajopt"] if QUICK else ["sac", "energy", "trajopt"]
 # the elbows did and what the swing's energy did.
 
 # %% [markdown] tags=["exercise"] exercise="3.1"
-# *Your notes.* A first try, `q5 = q7 = -sign(q2_dot)`, does nothing: the rate limit makes the elbows lag
-# their command by about a quarter swing, so they end up in phase with `q2`, where they do no work. Leading
-# by that quarter (bend towards the side the swing is on) pumps from 0.1 rad, but stalls from rest: the
-# bent elbows move the equilibrium, and a phase read about `q2 = 0` is wrong there. Reading the phase about
-# the shifted centre (lab 1's numbers) starts from rest too.
+# *Your notes.* A first try, `q5 = q7 = -sign(q2_dot)` at the bounds, damps the swing (0.1 rad down to
+# 0.05 rad in 15 s): the rate limit makes the elbows lag their command by a quarter swing and more (the
+# reversals), so they end up in phase with `q2` and a little behind, taking energy out. `+sign(q2_dot)`
+# pumps, slowly (0.41 rad). Leading by a further quarter (bend towards the side the swing is on,
+# `sign(q2)`) pumps well from 0.1 rad (0.77 rad), but stalls from rest: the bent elbows move the
+# equilibrium, and a phase read about `q2 = 0` is wrong there. Reading the phase about the shifted centre
+# (lab 1's numbers) starts from rest too.
 
 # %%
 mine = references.make(REFERENCE)
 trace = Episode(Scenario(q2_0=ANGLES[0])).run(mine, "MyReference")
-print(f"MyReference from q2_0 = {ANGLES[0]}: status {trace.status}, peak |q2| {np.abs(trace.q[:, 1]).max():.3f} rad")
-fig, axes = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
-axes[0].plot(trace.t, trace.q[:, 1])
-axes[0].set_ylabel("q2 [rad]")
-axes[1].plot(trace.t, trace.ref[:, 0], label="q5_ref (shaped)")
-axes[1].plot(trace.t, trace.ref[:, 1], label="q7_ref (shaped)")
-axes[1].plot(trace.t, trace.ref_raw[:, 0], ":", label="q5 asked")
-axes[1].set_ylabel("elbows [rad]")
-axes[1].legend(fontsize=8)
-axes[2].plot(trace.t, trace.energy)
-axes[2].set_ylabel("swing energy [J]")
-axes[2].set_xlabel("t [s]")
-plt.show()
+print(f"MyReference from q2_0 = {ANGLES[0]}: status {trace.status}" + (f" ({trace.reason})" if trace.reason else ""))
+if len(trace.t):  # a reference that raised at t = 0 left no step to plot: its error is the line above
+    print(f"peak |q2| {np.abs(trace.q[:, 1]).max():.3f} rad")
+    fig, axes = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
+    axes[0].plot(trace.t, trace.q[:, 1])
+    axes[0].set_ylabel("q2 [rad]")
+    axes[1].plot(trace.t, trace.ref[:, 0], label="q5_ref (shaped)")
+    axes[1].plot(trace.t, trace.ref[:, 1], label="q7_ref (shaped)")
+    axes[1].plot(trace.t, trace.ref_raw[:, 0], ":", label="q5 asked")
+    axes[1].set_ylabel("elbows [rad]")
+    axes[1].legend(fontsize=8)
+    axes[2].plot(trace.t, trace.energy)
+    axes[2].set_ylabel("swing energy [J]")
+    axes[2].set_xlabel("t [s]")
+    plt.show()
 
 # %% [markdown]
 # ## 3.2 Rank it
 #
 # `workbench compare` runs every reference from every initial angle, each episode in its own process, and
-# writes `compare/metrics.json` (and a PDF report; `--no-render` skips its filmstrip). You can run the same
+# writes `compare/metrics.json` (and a PDF report; `--no-render` skips its filmstrip; with `QUICK = True`
+# the folder is `compare-quick/`, so a quick check never overwrites a full run's). You can run the same
 # command in a terminal.
 
 # %%
@@ -122,13 +133,13 @@ for name in SHIPPED:
     cmd += ["--reference", name]
 for a in ANGLES:
     cmd += ["--q2-0", str(a)]
-cmd += ["--no-render", "--out", "compare"]
+cmd += ["--no-render", "--out", OUT]
 print("$ workbench " + " ".join(cmd))
 run = subprocess.run([sys.executable, "-m", "workbench", *cmd], capture_output=True, text=True)
 print(run.stdout[-4000:], run.stderr[-2000:])
 
 # %%
-with open("compare/metrics.json") as fh:
+with open(f"{OUT}/metrics.json") as fh:
     metrics = json.load(fh)
 for a in ANGLES:
     rows = sorted((m for m in metrics if abs(m["scenario"]["q2_0"] - a) < 1e-9),

@@ -2,9 +2,11 @@
 
 The swing is a pendulum the elbows force (``docs/energy_law.md``, eq. 2):
 ``M_r00 x_ddot + K_00 x = b5 a5 + b7 a7`` with ``b5, b7 < 0``: the elbows feed energy in at the
-rate ``x_dot (b5 a5 + b7 a7)``, so they should move against the swing's velocity.  The rate limit
-(1.2 rad/s) makes the elbows take about half a swing to cross from one bound to the other: the
-elbows lag their command by about a quarter swing, so the command leads by that much.  Two
+rate ``x_dot (b5 a5 + b7 a7)``, so they should be bent to the side opposite to the swing's velocity.
+The rate limit (1.2 rad/s) makes the elbows take about half a swing to cross from one bound to the
+other: they lag their command by about a quarter swing, so the command leads by that much (bent
+towards the side the swing is on; commanding the bounds against the velocity, ``-sign(q2_dot)``,
+damps the swing).  Two
 details from lab 1:
 
 * bending the elbows moves the hanging equilibrium: ``q2_eq`` shifts by about ``0.132 rad`` per

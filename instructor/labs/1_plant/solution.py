@@ -85,18 +85,19 @@ from workbench.scenario import Scenario
 from workbench.sim.runner import Episode
 
 RUN_S = 6.0 if QUICK else 12.0  # length of the period runs [s]
+VALIDATE_JSON = "validate-quick.json" if QUICK else "validate.json"  # a quick run writes beside a full run's
 
 # %% [markdown]
 # ## 1.1 What `workbench validate` says
 #
 # The next cell runs `workbench validate --json validate.json` (you may run it in a terminal too) and
-# loads its results. Read its lines.
+# loads its results (`validate-quick.json` with `QUICK = True`). Read its lines.
 
 # %%
-run = subprocess.run([sys.executable, "-m", "workbench", "validate", "--json", "validate.json"],
+run = subprocess.run([sys.executable, "-m", "workbench", "validate", "--json", VALIDATE_JSON],
                      capture_output=True, text=True, check=True)
 print(run.stdout)
-with open("validate.json") as fh:
+with open(VALIDATE_JSON) as fh:
     validate = json.load(fh)
 print("keys:", ", ".join(validate))
 
@@ -201,7 +202,8 @@ print(f"d = {d:.4f} m: point mass T = {T_point_s:.4f} s; compound: M22 = {M22:.3
 # **EXERCISE 1.4** Choose `POSE = (q5, q7)` (each in [-1, 1] rad) that moves the period by **at least 2 %**,
 # and **predict** its period `T_predicted_s` before you simulate: with the linearisation about the new
 # equilibrium (`linearise(posed)`), or with the compound pendulum there. The check compares it with the
-# workbench's simulation at your pose: bar 1 %.
+# workbench's simulation at your pose: bar 1 %. Until your prediction is within the bar, the check says
+# only that it is not: not the simulated period, nor by how much, nor which way.
 
 # %% tags=["exercise"] exercise="1.4"
 POSE = (0.8, 0.8)

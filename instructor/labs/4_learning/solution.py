@@ -72,7 +72,8 @@ from workbench.scenario import Scenario
 from workbench.sim.runner import Episode
 
 TRAIN_STEPS = 300 if QUICK else 8000  # agent steps of your run (the shipped policy: 46,613)
-RUN = Path("runs/lab4")  # your run's checkpoints and policy set (made afresh each time)
+# your run's checkpoints and policy set, made afresh each time (a quick run's beside a full run's, never over it)
+RUN = Path("runs/lab4-quick" if QUICK else "runs/lab4")
 POLICY_FILE = str(RUN / "policy" / "policy.zip")
 MASS_SCALES = [1.0, 2.0] if QUICK else [0.5, 1.0, 1.5, 2.0]  # the simulated platform's mass x
 Q2_0 = 0.1
@@ -91,7 +92,8 @@ def peak(reference, episode=None):
 #
 # The next cell trains SAC with small networks (2 × 64) for `TRAIN_STEPS` agent steps, evaluating the
 # deterministic policy from 0.1 rad and keeping the best one as a policy set in `runs/lab4/policy/`
-# (`policy.zip`, `reward_curve.csv`, `eval.csv`, `metadata.json`), as `workbench train sac` would.
+# (`policy.zip`, `reward_curve.csv`, `eval.csv`, `metadata.json`), as `workbench train sac` would (with
+# `QUICK = True` in `runs/lab4-quick/`).
 
 # %%
 shutil.rmtree(RUN, ignore_errors=True)
