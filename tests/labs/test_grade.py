@@ -87,6 +87,7 @@ def _rows(graded: dict, student: str) -> list[dict]:
     return [r for r in graded["rows"] if r["student"] == student]
 
 
+@pytest.mark.slow  # the class is graded once, about 80 s: pytest -m slow
 def test_each_submission_gets_its_status_in_the_csv(graded: dict) -> None:
     students = {r["student"] for r in graded["rows"]}
     assert students == {"honest", "wrong", "cheat", "crash", "sleeper", "missing"}
@@ -107,6 +108,7 @@ def test_each_submission_gets_its_status_in_the_csv(graded: dict) -> None:
 
 
 @needs_solutions
+@pytest.mark.slow  # the class is graded once, about 80 s: pytest -m slow
 def test_the_hidden_tests_are_graded_beside_the_visible_one(graded: dict) -> None:
     hidden = [r for r in _rows(graded, "honest") if r["exercise"] != "3.1"]
     assert hidden and all(r["exercise"].startswith("3.H") for r in hidden)
@@ -115,6 +117,7 @@ def test_the_hidden_tests_are_graded_beside_the_visible_one(graded: dict) -> Non
                          .read_text())  # the hidden scenarios are the teacher's, not in the handout or the checker
 
 
+@pytest.mark.slow  # the class is graded once, about 80 s: pytest -m slow
 def test_grades_json_records_versions_and_the_submitted_files_hashes(graded: dict) -> None:
     record = graded["json"]
     assert record["checker_version"] and record["workbench_version"] and record["timestamp"]
@@ -127,6 +130,7 @@ def test_grades_json_records_versions_and_the_submitted_files_hashes(graded: dic
     assert {f["code"] for f in by["cheat"]["flags"]} >= {"imports-shipped"}
 
 
+@pytest.mark.slow  # the class is graded once, about 80 s: pytest -m slow
 def test_every_student_has_a_feedback_page_with_offline_maths(graded: dict) -> None:
     for s in graded["json"]["students"]:
         page = graded["out"] / s["feedback"]
@@ -142,6 +146,7 @@ def test_every_student_has_a_feedback_page_with_offline_maths(graded: dict) -> N
     assert "your reference reaches" in honest and "peak |q2|" in honest  # the check's line and the notebook's output
 
 
+@pytest.mark.slow  # the class is graded once, about 80 s: pytest -m slow
 def test_the_digest_has_each_written_answer_and_open_where_untouched(graded: dict) -> None:
     digest = (graded["out"] / "digest.md").read_text()
     assert ANSWER in digest
