@@ -488,7 +488,7 @@ class MPC:
         """Whether the model has predicted the swing well so far: the summed prediction errors of ``q2`` at the
         solves at most ``prediction_tol`` of the swing's summed motion (none yet: it has).  Nominally the ratio
         is 0.002-0.004; with a cable 0.75 times as long 0.05-0.07 (docs/mpc.md)."""
-        return self._pred_err <= self.settings.prediction_tol * self._pred_move or self._pred_move == 0.0
+        return self._pred_err <= self.settings.prediction_tol * self._pred_move
 
     def _attempt(self, prob: RecedingHorizon, w0: np.ndarray, x0: np.ndarray, end_node: int | None, sign: float,
                  lam: tuple[Any, Any] | None, solver: Any, switching: bool) -> tuple[float, np.ndarray,

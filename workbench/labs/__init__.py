@@ -1,4 +1,4 @@
-"""Teaching labs: four notebooks on the plant, the hierarchy, your own reference, learning vs optimisation.
+"""Teaching labs: five notebooks on the plant, the hierarchy, your own reference, learning vs optimisation, robustness.
 
 ``labs/N_slug/`` holds each lab's handout as plain text (jupytext py:percent): ``starter.py``
 (what a student gets) and ``starter_files/``.  The solutions are the teacher's, kept apart in the
