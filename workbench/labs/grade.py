@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from workbench.errors import UsageError
+from workbench.io import atomic_write_text
 from workbench.labs.types import Context, Lab, Outcome
 
 #: bump when a change of the grader could change a grade
@@ -63,18 +64,6 @@ CSV_COLUMNS = ("student", "exercise", "status", "value", "bar", "points", "flags
 
 
 # --------------------------------------------------------------------------- small helpers
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def file_hashes(folder: Path, limit_bytes: int = 64 << 20) -> dict[str, str]:
     """``{relative path: SHA-256}`` of every file in ``folder`` (caches and files over ``limit_bytes`` left out)."""
     out: dict[str, str] = {}
@@ -333,7 +322,7 @@ def write_feedback(path: Path, lab: Lab, student: str, result: dict[str, Any], e
     nb = copy.deepcopy(executed) if executed is not None else nbformat.v4.new_notebook()
     nb.cells.insert(0, nbformat.v4.new_markdown_cell("\n".join(summary_lines(lab, student, result))))
     nb.metadata.setdefault("language_info", {"name": "python"})
-    _atomic_write(path, _export_html(nb))
+    atomic_write_text(path, _export_html(nb))
 
 
 # --------------------------------------------------------------------------- the batch
@@ -453,9 +442,9 @@ def grade_batch(lab: Lab, folders: Sequence[str | os.PathLike[str]], out: Path, 
                   "file": str(hidden_path), "sha256": hashlib.sha256(hidden_path.read_bytes()).hexdigest()},
               "mathjax": "bundled" if mathjax is not None else "not installed: the maths is shown as TeX",
               "students": students}
-    _atomic_write(out / "grades.json", json.dumps(record, indent=1, default=float))
-    _atomic_write(out / "grades.csv", grades_csv(students))
-    _atomic_write(out / "digest.md", digest(lab, students))
+    atomic_write_text(out / "grades.json", json.dumps(record, indent=1, default=float))
+    atomic_write_text(out / "grades.csv", grades_csv(students))
+    atomic_write_text(out / "digest.md", digest(lab, students))
     return record
 
 
@@ -513,7 +502,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = [a for a in args if a != "--quick"]
     lab = registry.get(int(args[0]))
     result = grade_one(lab, Path(args[1]), quick, float(args[5]), load_key(Path(args[2])), Path(args[4]))
-    _atomic_write(Path(args[3]), json.dumps(result, default=float))
+    atomic_write_text(Path(args[3]), json.dumps(result, default=float))
     return 0
 
 
